@@ -1,0 +1,30 @@
+# Two entry points (see README): `make demo` runs the main job, `make test` runs the test suite.
+# Both create the virtual environment (Python 3.12, editable installs) on first use.
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed-stamp
+PLUGINS := policies/lerobot_policy_pacer recipes/envs/lerobot_env_pacer_wipe recipes/envs/lerobot_env_pacer_hopper
+export HF_HUB_OFFLINE := 1
+export HF_DATASETS_OFFLINE := 1
+export WANDB_MODE := offline
+
+.PHONY: install demo test lint
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
+	@PYTHON312=$$(command -v python3.12 || echo "$$(pyenv prefix 3.12.1 2>/dev/null)/bin/python"); \
+	  test -x "$$PYTHON312" || { echo "error: Python 3.12 not found (install it, or pyenv install 3.12.1)"; exit 1; }; \
+	  test -x $(PY) || "$$PYTHON312" -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade uv
+	$(VENV)/bin/uv pip install --python $(PY) -e ".[recipes,dev]" $(addprefix -e ,$(PLUGINS))
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/pacer-curate demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .

@@ -1,0 +1,216 @@
+"""The PACER curation pipeline in one place: phase -> ribbon -> trust -> repair (paper Algorithm 1).
+
+:func:`curate` is the whole method on arrays; reading and writing LeRobot datasets is in
+:mod:`pacer_curate.dataset_io` and the CLI. Each task (group) gets its own phase and consensus.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from pacer_curate.config import PacerConfig
+from pacer_curate.phase import estimate_phase, phase_rate
+from pacer_curate.repair import ema_smooth, pseudo_labels
+from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
+from pacer_curate.trust import LooStats, loo_statistics, robust_z, tukey_weight
+
+DOWNWEIGHT_WARNING = 0.3
+"""Warn when more than this fraction of a group's frames get w < 0.5."""
+
+
+@dataclass
+class CurationResult:
+    """Per-frame outputs (in the caller's frame order) and per-group ribbons."""
+
+    phase: np.ndarray
+    bin: np.ndarray
+    weight: np.ndarray
+    target: np.ndarray
+    residual: np.ndarray
+    z: np.ndarray
+    support: np.ndarray
+    ribbons: dict[int, Ribbon]
+    tangent: dict[int, str]
+    timings: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def ribbon_frame(self) -> pd.DataFrame:
+        """All ribbons as one table (the layout of ``meta/pacer/ribbon.parquet``)."""
+        return pd.concat([r.to_frame(g) for g, r in sorted(self.ribbons.items())], ignore_index=True)
+
+
+def _validate(state: np.ndarray, action: np.ndarray, episode: np.ndarray, *others: np.ndarray | None) -> None:
+    n = len(episode)
+    if state.ndim != 2 or action.ndim != 2:
+        raise ValueError(f"state and action must be 2-D (frames x dims); got {state.shape} and {action.shape}")
+    for name, arr in [("state", state), ("action", action)] + [("group/frame_index", o) for o in others]:
+        if arr is not None and len(arr) != n:
+            raise ValueError(f"{name} has {len(arr)} frames but episode_index has {n}; pass arrays of one length")
+    for name, arr in [("state", state), ("action", action)]:
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            frame = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise ValueError(f"{name} has NaN/inf values (first at frame {frame}); clean or drop those frames")
+    if n == 0:
+        raise ValueError("no frames to curate")
+
+
+def choose_tangent(state: np.ndarray, action: np.ndarray, episode: np.ndarray, mode: str) -> str:
+    """t_dir choice of Sec. 3.5 step 2: ``state`` when the action lives in the state's velocity space.
+
+    ``auto`` picks the state tangent when d_a == d_x and the median cosine between a_t and the state's
+    finite difference x_{t+1} - x_t (within demos) exceeds 0.5.
+    """
+    if mode != "auto":
+        return mode
+    if state.shape[1] != action.shape[1]:
+        return "action"
+    same = episode[1:] == episode[:-1]
+    dx, a = np.diff(state, axis=0)[same], action[:-1][same]
+    norms = np.linalg.norm(dx, axis=1) * np.linalg.norm(a, axis=1)
+    ok = norms > 0
+    if not ok.any():
+        return "action"
+    cosine = np.sum(dx[ok] * a[ok], axis=1) / norms[ok]
+    return "state" if np.median(cosine) > 0.5 else "action"
+
+
+def _widen_support(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, stats: LooStats) -> None:
+    """``no_support='widen'``: for bins no other demo reaches, pool the nearest bins that others do reach."""
+    for b, demo in {(int(b), int(e)) for b, e in zip(bin_index[stats.support == 0], episode[stats.support == 0])}:
+        others = episode != demo
+        if not others.any():
+            return
+        distance = np.abs(bin_index[others] - b)
+        pool = np.flatnonzero(others)[distance == distance.min()]
+        rows = np.flatnonzero((bin_index == b) & (episode == demo))
+        anchor = np.median(action[pool], axis=0)
+        r_pool = np.linalg.norm(action[pool] - anchor, axis=1)
+        med = np.median(r_pool)
+        stats.anchor[rows] = anchor
+        stats.median_residual[rows] = med
+        stats.mad[rows] = 1.4826 * np.median(np.abs(r_pool - med))
+        stats.support[rows] = np.unique(episode[pool]).size
+
+
+def _curate_group(
+    state: np.ndarray, action: np.ndarray, episode: np.ndarray, cfg: PacerConfig, seed: int, progress: bool,
+    timings: dict[str, float],
+) -> dict:
+    """Algorithm 1 for one task; frames sorted by (episode, frame)."""
+    t0 = time.perf_counter()
+    phase = estimate_phase(state, episode, cfg.phase, seed, progress)
+    bin_index = assign_bins(phase, cfg.bins)
+    t1 = time.perf_counter()
+
+    # Pace-normalised residuals (not in the paper): work with the action per unit of phase, rescaled to the
+    # typical rate, and map the repaired label back to the demo's own pace at the end.
+    pace = np.ones(len(phase))
+    if cfg.residual == "pace":
+        rate = phase_rate(phase, episode)
+        pace = rate / np.median(rate)
+    work = action / pace[:, None]
+    ribbon = compute_ribbon(state, work, state_speed(state, episode), bin_index, episode, cfg.bins)
+    t2 = time.perf_counter()
+
+    stats = loo_statistics(work, bin_index, episode, cfg.bins)
+    if cfg.no_support == "widen":
+        _widen_support(work, bin_index, episode, stats)
+    supported = stats.support > 0
+    residual = np.where(supported, np.linalg.norm(work - np.nan_to_num(stats.anchor), axis=1), 0.0)
+    z = np.where(supported, robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score), 0.0)
+    weight = np.where(supported, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
+    t3 = time.perf_counter()
+
+    tangent = choose_tangent(state, action, episode, cfg.tangent)
+    direction = (ribbon.t_s if tangent == "state" else ribbon.t_a)[bin_index]
+    anchor = np.where(supported[:, None], stats.anchor, work)  # no evidence: the label is kept
+    target = pseudo_labels(
+        work, anchor, weight, direction, np.nan_to_num(ribbon.beta_a[bin_index]),
+        lambda_debias=cfg.lambda_debias, rho_0=cfg.rho_0, eta_0=cfg.eta_0, state_tangent=tangent == "state",
+    )
+    target = ema_smooth(target * pace[:, None], weight, episode, cfg.kappa)
+    t4 = time.perf_counter()
+    for stage, dt in [("phase", t1 - t0), ("ribbon", t2 - t1), ("trust", t3 - t2), ("repair", t4 - t3)]:
+        timings[stage] = timings.get(stage, 0.0) + dt
+    return dict(phase=phase, bin=bin_index, weight=weight, target=target, residual=residual, z=z,
+                support=stats.support, ribbon=ribbon, tangent=tangent)
+
+
+def curate(
+    state: np.ndarray,
+    action: np.ndarray,
+    episode_index: np.ndarray,
+    config: PacerConfig | None = None,
+    *,
+    group: np.ndarray | None = None,
+    frame_index: np.ndarray | None = None,
+    progress: bool = False,
+) -> CurationResult:
+    """Run PACER curation (Algorithm 1 without the final BC fit) on per-frame arrays.
+
+    Args:
+        state: (N, d_x) states x; action: (N, d_a) actions a; episode_index: (N,) demo id of each frame.
+        config: hyperparameters (paper defaults).
+        group: (N,) task id; each task gets its own phase and consensus. None pools all frames (group -1).
+        frame_index: (N,) time index within the demo; frames may come in any order (default: given order).
+        progress: show progress bars.
+
+    Returns:
+        A :class:`CurationResult` with per-frame phase, bin, weight, target, residual, z and support, in the
+        order of the inputs, and one ribbon per group.
+
+    Raises:
+        ValueError: on malformed input (one line naming the problem and the fix).
+    """
+    cfg = config or PacerConfig()
+    state = np.asarray(state, dtype=np.float64)
+    action = np.asarray(action, dtype=np.float64)
+    if state.ndim == 1:
+        state = state[:, None]
+    if action.ndim == 1:
+        action = action[:, None]
+    episode = np.asarray(episode_index).astype(np.int64)
+    _validate(state, action, episode, group, frame_index)
+    groups = np.full(len(episode), -1, dtype=np.int64) if group is None else np.asarray(group).astype(np.int64)
+    frames = np.arange(len(episode)) if frame_index is None else np.asarray(frame_index)
+    order = np.lexsort((frames, episode))
+    if np.any(groups[order][1:] != groups[order][:-1]) and np.any(
+        (episode[order][1:] == episode[order][:-1]) & (groups[order][1:] != groups[order][:-1])
+    ):
+        raise ValueError("an episode spans several tasks; give each episode a single task (group) index")
+
+    n, d_a = action.shape
+    out = {k: np.zeros(n) for k in ("phase", "weight", "residual", "z")}
+    out["bin"] = np.zeros(n, dtype=np.int64)
+    out["support"] = np.zeros(n, dtype=np.int64)
+    out["target"] = np.zeros((n, d_a))
+    ribbons: dict[int, Ribbon] = {}
+    tangents: dict[int, str] = {}
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+    for g in np.unique(groups):
+        rows = order[groups[order] == g]
+        n_demos = np.unique(episode[rows]).size
+        label = "the dataset" if g == -1 else f"task {g}"
+        if n_demos < 2:
+            hint = "" if g == -1 else " (or pool tasks)"
+            raise ValueError(
+                f"{label} has only {n_demos} demonstration; leave-one-out consensus needs >= 2{hint}"
+            )
+        res = _curate_group(state[rows], action[rows], episode[rows], cfg, cfg.seed + max(int(g), 0),
+                            progress, timings)
+        for key in out:
+            out[key][rows] = res[key]
+        ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
+        low = float(np.mean(res["weight"] < 0.5))
+        if low > DOWNWEIGHT_WARNING:
+            hint = " try z_score='centred'" if cfg.z_score == "paper" else " check the phase and the bin count"
+            warnings.append(
+                f"{label}: {low:.0%} of frames have trust w < 0.5, more than local slip-ups explain;{hint}"
+            )
+    return CurationResult(ribbons=ribbons, tangent=tangents, timings=timings, warnings=warnings, **out)

@@ -1,0 +1,192 @@
+"""Read a curated LeRobot v3.0 dataset (written by ``pacer-curate IN OUT``) into plain arrays.
+
+Only the tabular part is read, straight from ``data/chunk-*/file-*.parquet`` and ``meta/``: no videos, no Hub.
+Column names follow docs/CONTRACT.md (``pacer.phase``, ``pacer.weight``, ``pacer.action``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+PHASE, WEIGHT, TARGET, RAW = "pacer.phase", "pacer.weight", "pacer.action", "pacer.action_raw"
+CORRUPTED = "ground_truth.corrupted"
+STATE, ACTION = "observation.state", "action"
+
+
+@dataclass
+class CuratedDataset:
+    """Per-frame arrays of a curated dataset, rows ordered by (episode_index, frame_index)."""
+
+    root: Path
+    fps: float
+    episode: np.ndarray  # (N,) int64
+    frame_index: np.ndarray  # (N,) int64
+    timestamp: np.ndarray  # (N,) float64 seconds
+    task_index: np.ndarray  # (N,) int64 (zeros when the column is absent)
+    phase: np.ndarray  # (N,) float64 in [0, 1]
+    weight: np.ndarray  # (N,) float64 trust w (Sec. 3.4)
+    raw_action: np.ndarray  # (N, d_a) the demonstrated action a
+    target: np.ndarray  # (N, d_a) the repaired label y* (Sec. 3.5)
+    action_names: list[str]
+    state: np.ndarray | None = None  # (N, d_x)
+    state_names: list[str] = field(default_factory=list)
+    corrupted: np.ndarray | None = None  # (N,) bool, synthetic/recipe ground truth only
+    ribbon: pd.DataFrame | None = None  # meta/pacer/ribbon.parquet, one row per (group, bin)
+    curation: dict = field(default_factory=dict)  # meta/pacer/curation.json
+
+    @property
+    def episodes(self) -> np.ndarray:
+        """Sorted unique episode indices."""
+        return np.unique(self.episode)
+
+    def select(self, episodes: list[int] | None) -> CuratedDataset:
+        """The same dataset restricted to ``episodes`` (all when None); unknown indices raise ValueError."""
+        if not episodes:
+            return self
+        missing = sorted(set(episodes) - set(self.episodes.tolist()))
+        if missing:
+            raise ValueError(
+                f"episode(s) {missing} not in {self.root}: choose among 0..{int(self.episodes.max())} "
+                f"({len(self.episodes)} episodes)"
+            )
+        keep = np.isin(self.episode, episodes)
+        rows = {name: getattr(self, name) for name in _ROW_FIELDS}
+        rows = {name: (None if value is None else value[keep]) for name, value in rows.items()}
+        return CuratedDataset(
+            root=self.root,
+            fps=self.fps,
+            action_names=self.action_names,
+            state_names=self.state_names,
+            ribbon=self.ribbon,
+            curation=self.curation,
+            **rows,
+        )
+
+
+_ROW_FIELDS = (
+    "episode",
+    "frame_index",
+    "timestamp",
+    "task_index",
+    "phase",
+    "weight",
+    "raw_action",
+    "target",
+    "state",
+    "corrupted",
+)
+
+
+def flatten_names(names: object, dim: int) -> list[str]:
+    """Per-dimension names from a LeRobot ``names`` entry (flat list, nested list/dict or null).
+
+    Falls back to ``"0", "1", ...`` when the names are missing or do not match ``dim``; names are made
+    safe for Rerun entity paths (letters, digits, ``_``, ``-``, ``.``) and unique.
+    """
+    flat: list[str] = []
+
+    def walk(node: object) -> None:
+        if isinstance(node, dict):
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list | tuple):
+            for value in node:
+                walk(value)
+        elif node is not None:
+            flat.append(str(node))
+
+    walk(names)
+    if len(flat) != dim:
+        flat = [str(i) for i in range(dim)]
+    safe = [re.sub(r"[^A-Za-z0-9_.\-]+", "_", name).strip("_") or str(i) for i, name in enumerate(flat)]
+    seen: dict[str, int] = {}
+    unique = []
+    for name in safe:
+        seen[name] = seen.get(name, 0) + 1
+        unique.append(name if seen[name] == 1 else f"{name}_{seen[name] - 1}")
+    return unique
+
+
+def _matrix(table: pa.Table, name: str) -> np.ndarray:
+    """A (N, d) float64 matrix from a scalar or list column."""
+    column = table.column(name).combine_chunks()
+    if (
+        pa.types.is_list(column.type)
+        or pa.types.is_fixed_size_list(column.type)
+        or pa.types.is_large_list(column.type)
+    ):
+        values = column.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+        return values.reshape(len(column), -1) if len(column) else values.reshape(0, 1)
+    return column.to_numpy(zero_copy_only=False).astype(np.float64).reshape(-1, 1)
+
+
+def load_curated(root: Path | str) -> CuratedDataset:
+    """Load the curated dataset at ``root``; a clear ValueError says what is missing and how to fix it."""
+    root = Path(root)
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
+        raise ValueError(
+            f"{root} is not a LeRobot dataset (no meta/info.json): "
+            "pass the OUT directory of `pacer-curate IN OUT`"
+        )
+    info = json.loads(info_path.read_text())
+    features = info.get("features", {})
+    files = sorted(root.glob("data/chunk-*/file-*.parquet"))
+    if not files:
+        raise ValueError(f"{root} has no data/chunk-*/file-*.parquet: is it a LeRobot v3.0 dataset?")
+    table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="default")
+    have = set(table.column_names)
+    for needed in (PHASE, WEIGHT, TARGET, ACTION, "episode_index", "frame_index"):
+        if needed not in have:
+            raise ValueError(
+                f"{root} has no column {needed!r}: it is not a curated dataset, "
+                "run `pacer-curate IN OUT` first"
+            )
+    order = np.lexsort(
+        (
+            table.column("frame_index").to_numpy(zero_copy_only=False),
+            table.column("episode_index").to_numpy(zero_copy_only=False),
+        )
+    )
+    table = table.take(pa.array(order))
+    n = table.num_rows
+    fps = float(info.get("fps") or 1.0)
+
+    def ints(name: str, default: np.ndarray) -> np.ndarray:
+        return _matrix(table, name)[:, 0].astype(np.int64) if name in have else default
+
+    frame_index = ints("frame_index", np.zeros(n, np.int64))
+    # With --replace-action, `action` holds y* and `pacer.action_raw` the original (docs/CONTRACT.md).
+    raw_name, target_name = (RAW, ACTION) if RAW in have else (ACTION, TARGET)
+    raw_action = _matrix(table, raw_name)
+    state = _matrix(table, STATE) if STATE in have else None
+    ribbon_path = root / "meta" / "pacer" / "ribbon.parquet"
+    curation_path = root / "meta" / "pacer" / "curation.json"
+    return CuratedDataset(
+        root=root,
+        fps=fps,
+        episode=ints("episode_index", np.zeros(n, np.int64)),
+        frame_index=frame_index,
+        timestamp=_matrix(table, "timestamp")[:, 0] if "timestamp" in have else frame_index / fps,
+        task_index=ints("task_index", np.zeros(n, np.int64)),
+        phase=_matrix(table, PHASE)[:, 0],
+        weight=_matrix(table, WEIGHT)[:, 0],
+        raw_action=raw_action,
+        target=_matrix(table, target_name),
+        action_names=flatten_names(features.get(ACTION, {}).get("names"), raw_action.shape[1]),
+        state=state,
+        state_names=(
+            flatten_names(features.get(STATE, {}).get("names"), state.shape[1]) if state is not None else []
+        ),
+        corrupted=(_matrix(table, CORRUPTED)[:, 0] > 0.5) if CORRUPTED in have else None,
+        ribbon=pd.read_parquet(ribbon_path) if ribbon_path.is_file() else None,
+        curation=json.loads(curation_path.read_text()) if curation_path.is_file() else {},
+    )

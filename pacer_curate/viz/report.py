@@ -1,0 +1,284 @@
+"""``pacer-curate report OUT_REPO --out report.html``: a static picture of a curation (matplotlib).
+
+Figures: the ribbon (per-bin median action +- MAD and median magnitudes against phase, Sec. 3.3), the
+trust heat map (episodes x phase, Sec. 3.4), the per-episode summary, the worst down-weighted segments (raw
+action vs repaired target, Sec. 3.5) and, for 2-D/3-D positions, the paths coloured by trust (paper Fig. 1).
+``.html`` embeds one PNG per figure (base64, self-contained); ``.png`` stacks all figures in one image.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import typer  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.figure import Figure, SubFigure  # noqa: E402
+
+from pacer_curate.viz import paths as P  # noqa: E402
+from pacer_curate.viz.data import CuratedDataset, load_curated  # noqa: E402
+from pacer_curate.viz.summary import (  # noqa: E402
+    DEFAULT_THRESHOLD,
+    downweighted_segments,
+    episode_groups,
+    episode_summary,
+    position_dims,
+    ribbon_groups,
+    ribbon_matrix,
+    weight_heatmap,
+)
+
+Canvas = Figure | SubFigure
+MAX_EPISODE_LINES = 30
+"""The ribbon figure draws at most this many episodes' raw actions behind the median (for legibility)."""
+
+
+def _rgb(colour: tuple) -> tuple:
+    return tuple(c / 255 for c in colour)
+
+
+def draw_ribbon(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
+    """Per action dimension: alpha_a[b] +- MAD[b] over the raw actions against phase; then beta_a, beta_s."""
+    groups = ribbon_groups(ds)
+    d_a = ds.raw_action.shape[1]
+    axes = np.atleast_1d(fig.subplots(1, d_a + 1, squeeze=False)[0])
+    shown = ds.episodes[:MAX_EPISODE_LINES]
+    for j, ax in enumerate(axes[:d_a]):
+        for ep in shown:
+            rows = np.flatnonzero(ds.episode == ep)
+            ax.plot(ds.phase[rows], ds.raw_action[rows, j], color=_rgb(P.RAW), lw=0.6, alpha=0.5)
+            low = rows[ds.weight[rows] < threshold]
+            ax.scatter(ds.phase[low], ds.raw_action[low, j], color=_rgb(P.DOWN), s=4, zorder=3)
+        for g, rib in groups.items():
+            centre = 0.5 * (rib["phase_lo"].to_numpy(float) + rib["phase_hi"].to_numpy(float))
+            median = ribbon_matrix(rib["alpha_a"], d_a)[:, j]
+            mad = rib["mad"].to_numpy(float)
+            label = "ribbon median" if len(groups) == 1 else f"ribbon {P.group_name(g)}"
+            ax.fill_between(centre, median - mad, median + mad, color=_rgb(P.BAND), alpha=0.6, lw=0)
+            ax.plot(centre, median, color=_rgb(P.MEDIAN), lw=2, label=label)
+        ax.set(title=f"action {ds.action_names[j]}", xlabel="phase")
+    axes[0].legend(loc="best", fontsize=7)
+    ax = axes[-1]
+    for g, rib in groups.items():
+        centre = 0.5 * (rib["phase_lo"].to_numpy(float) + rib["phase_hi"].to_numpy(float))
+        suffix = "" if len(groups) == 1 else f" {P.group_name(g)}"
+        ax.plot(centre, rib["beta_a"].to_numpy(float), color=_rgb(P.MEDIAN), label=f"beta_a{suffix}")
+        if "beta_s" in rib:
+            ax.plot(centre, rib["beta_s"].to_numpy(float), color=_rgb(P.REPAIRED), label=f"beta_s{suffix}")
+    ax.set(title="median magnitudes", xlabel="phase")
+    if groups:
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(f"Ribbon: per-phase median +- MAD (grey: raw actions, red: w < {threshold:g})")
+
+
+def draw_heatmap(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
+    """Mean trust per (episode, phase bin); grey where an episode has no frame in the bin."""
+    bins = int(ds.curation.get("config", {}).get("bins", 50)) if ds.curation else 50
+    episodes, matrix = weight_heatmap(ds, bins=max(1, min(bins, 100)))
+    ax = fig.subplots()
+    cmap = plt.get_cmap("RdYlGn").with_extremes(bad="lightgrey")
+    image = ax.imshow(
+        np.ma.masked_invalid(matrix),
+        aspect="auto",
+        cmap=cmap,
+        vmin=0,
+        vmax=1,
+        extent=(0, 1, len(episodes), 0),
+    )
+    step = max(1, len(episodes) // 20)
+    ax.set_yticks(np.arange(0, len(episodes), step) + 0.5, [str(e) for e in episodes[::step]])
+    ax.set(
+        xlabel="phase",
+        ylabel="episode",
+        title=f"Trust w per episode and phase (w < {threshold:g} is red-ish)",
+    )
+    fig.colorbar(image, ax=ax, label="mean w in bin")
+
+
+def draw_summary(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
+    """Mean trust and fraction of frames with w < threshold, per episode."""
+    summary = episode_summary(ds, threshold)
+    left, right = fig.subplots(1, 2)
+    x = summary["episode"].to_numpy()
+    left.bar(x, summary["mean_weight"], color=_rgb(P.WEIGHT))
+    left.set(title="mean trust w", xlabel="episode", ylim=(0, 1))
+    right.bar(x, summary["fraction_downweighted"], color=_rgb(P.DOWN))
+    right.set(title=f"fraction of frames with w < {threshold:g}", xlabel="episode", ylim=(0, 1))
+
+
+def draw_worst_segments(fig: Canvas, ds: CuratedDataset, threshold: float, top: int = 6) -> None:
+    """The ``top`` most severe down-weighted segments: raw action and repaired target around each."""
+    segments = downweighted_segments(ds, threshold).head(top)
+    if segments.empty:
+        ax = fig.subplots()
+        ax.axis("off")
+        ax.text(0.5, 0.5, f"no frame with w < {threshold:g}", ha="center", va="center")
+        fig.suptitle("Worst segments")
+        return
+    axes = np.atleast_1d(fig.subplots(1, len(segments), squeeze=False)[0])
+    for ax, seg in zip(axes, segments.itertuples(), strict=True):
+        rows = np.flatnonzero(ds.episode == seg.episode)
+        frames = ds.frame_index[rows]
+        pad = max(5, seg.frames)
+        near = rows[(frames >= seg.start_frame - pad) & (frames <= seg.end_frame + pad)]
+        ax.axvspan(seg.start_frame, seg.end_frame, color=_rgb(P.DOWN), alpha=0.15, lw=0)
+        for j in range(ds.raw_action.shape[1]):
+            raw = ax.plot(ds.frame_index[near], ds.raw_action[near, j], color=_rgb(P.RAW), lw=1)
+            rep = ax.plot(ds.frame_index[near], ds.target[near, j], color=_rgb(P.REPAIRED), lw=1)
+        twin = ax.twinx()
+        twin.plot(ds.frame_index[near], ds.weight[near], color=_rgb(P.WEIGHT), lw=1, ls="--")
+        twin.set_ylim(0, 1.05)
+        ax.set(
+            title=f"ep {seg.episode}, frames {seg.start_frame}-{seg.end_frame}\nmean w {seg.mean_weight:.2f}"
+        )
+        ax.set_xlabel("frame_index")
+    axes[0].legend([raw[0], rep[0]], ["raw action a", "repaired y*"], fontsize=7, loc="best")
+    fig.suptitle("Worst down-weighted segments (shaded; dashed green: w, right axis)")
+
+
+def draw_paths(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
+    """Paths in the plane of the first two position axes, coloured by trust, with the ribbon's alpha_s."""
+    source, dims = position_dims(ds)  # callers check that a position exists
+    values = ds.state if source == "state" else ds.raw_action
+    ax = fig.subplots()
+    for ep in ds.episodes:
+        rows = np.flatnonzero(ds.episode == ep)
+        pos = values[rows][:, dims[:2]]
+        colours = P.trust_colours(ds.weight[rows], threshold)[:-1] / 255
+        ax.add_collection(
+            LineCollection(np.stack([pos[:-1], pos[1:]], axis=1), colors=colours, linewidths=1.2)
+        )
+    if source == "state":
+        group_of = episode_groups(ds, list(ribbon_groups(ds)))
+        for g, rib in ribbon_groups(ds).items():
+            if g not in group_of.values():
+                continue
+            alpha_s = ribbon_matrix(rib["alpha_s"], values.shape[1])[:, dims[:2]]
+            ax.plot(alpha_s[:, 0], alpha_s[:, 1], color=_rgb(P.MEDIAN), lw=2.5, label="ribbon median alpha_s")
+        ax.legend(loc="best", fontsize=7)
+    names = ds.state_names if source == "state" else ds.action_names
+    ax.autoscale()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel=names[dims[0]], ylabel=names[dims[1]], title=f"Paths ({source}); red: w < {threshold:g}")
+
+
+def figures(ds: CuratedDataset, threshold: float) -> list[tuple[str, str, Callable[[Canvas], None], float]]:
+    """(id, caption, draw, height in inches) of every figure the report holds for ``ds``."""
+    out: list[tuple[str, str, Callable[[Canvas], None], float]] = []
+    if ribbon_groups(ds):
+        out.append(
+            ("ribbon", "Ribbon: per-phase median action +- MAD", lambda f: draw_ribbon(f, ds, threshold), 3.6)
+        )
+    out += [
+        ("heatmap", "Trust heat map (episodes x phase)", lambda f: draw_heatmap(f, ds, threshold), 3.8),
+        ("summary", "Per-episode summary", lambda f: draw_summary(f, ds, threshold), 3.0),
+        (
+            "worst_segments",
+            "Worst down-weighted segments",
+            lambda f: draw_worst_segments(f, ds, threshold),
+            3.4,
+        ),
+    ]
+    if position_dims(ds) is not None:
+        out.append(
+            ("paths", "Paths coloured by trust (paper Fig. 1)", lambda f: draw_paths(f, ds, threshold), 5.0)
+        )
+    return out
+
+
+def _png(fig: Figure) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def _table(frame, columns: list[str], formats: dict[str, str]) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = []
+    for row in frame.itertuples(index=False):
+        cells = [format(getattr(row, c), formats.get(c, "")) for c in columns]
+        body.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def write_report(dataset_root: Path, out: Path, *, threshold: float = DEFAULT_THRESHOLD) -> list[str]:
+    """Write the report for the curated dataset at ``dataset_root``; returns the ids of the figures drawn."""
+    suffix = out.suffix.lower()
+    if suffix not in (".html", ".htm", ".png"):
+        raise ValueError(f"--out {out}: the report must end in .html or .png (e.g. --out report.html)")
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold must be in [0, 1], got {threshold}: pass e.g. --threshold 0.5")
+    ds = load_curated(dataset_root)
+    specs = figures(ds, threshold)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".png":
+        fig = plt.figure(figsize=(12, sum(h for *_, h in specs)), layout="constrained")
+        subs = np.atleast_1d(fig.subfigures(len(specs), 1, height_ratios=[h for *_, h in specs]))
+        for sub, (_, _, draw, _) in zip(subs, specs, strict=True):
+            draw(sub)
+        out.write_bytes(_png(fig))
+        return [name for name, *_ in specs]
+    parts = []
+    for name, caption, draw, height in specs:
+        fig = plt.figure(figsize=(12, height), layout="constrained")
+        draw(fig)
+        data = base64.b64encode(_png(fig)).decode("ascii")
+        parts.append(
+            f'<figure id="{name}"><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
+    summary = episode_summary(ds, threshold)
+    worst = summary.sort_values(["fraction_downweighted", "mean_weight"], ascending=[False, True]).head(20)
+    segments = downweighted_segments(ds, threshold).head(20)
+    fmt = {"mean_weight": ".3f", "fraction_downweighted": ".1%", "phase_lo": ".2f", "phase_hi": ".2f"}
+    segment_columns = ["episode", "start_frame", "end_frame", "frames", "phase_lo", "phase_hi", "mean_weight"]
+    title = f"PACER curation report: {html.escape(Path(dataset_root).resolve().name)}"
+    page = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>{title}</title>
+<style>body{{font-family:sans-serif;max-width:1250px;margin:auto}}img{{max-width:100%}}
+table{{border-collapse:collapse;margin:1em 0}}
+td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}</style>
+</head><body><h1>{title}</h1>
+<p>{len(ds.episodes)} episodes, {len(ds.weight)} frames; mean trust w = {ds.weight.mean():.3f};
+{(ds.weight < threshold).mean():.1%} of frames have w &lt; {threshold:g} (down-weighted, red).</p>
+{"".join(parts)}
+<h2 id="worst_episodes">Worst episodes</h2>
+{_table(worst, ["episode", "frames", "mean_weight", "fraction_downweighted", "segments"], fmt)}
+<h2 id="worst_segments_table">Worst segments</h2>
+{_table(segments, segment_columns, fmt)}
+</body></html>
+"""
+    out.write_text(page)
+    return [name for name, *_ in specs]
+
+
+app = typer.Typer(add_completion=False, help="Write a static report (HTML or PNG) of a curated dataset.")
+
+
+@app.command()
+def report(
+    dataset: Annotated[Path, typer.Argument(help="The curated dataset (OUT of `pacer-curate IN OUT`).")],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="report.html (self-contained) or report.png.")
+    ] = Path("report.html"),
+    threshold: Annotated[
+        float, typer.Option(help="Frames with trust w below this count as down-weighted.")
+    ] = (DEFAULT_THRESHOLD),
+) -> None:
+    """Draw the ribbon, the trust heat map and the worst segments of DATASET into one file."""
+    try:
+        drawn = write_report(dataset, out, threshold=threshold)
+    except ValueError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(code=2) from None
+    typer.echo(f"wrote {out} ({', '.join(drawn)})")
