@@ -23,7 +23,8 @@ class PhaseConfig:
     """Section 3.2: the state-only ranking phase tau = normalise(g_psi(x))."""
 
     method: PhaseMethod = "learned"
-    """``learned``: MLP scorer g_psi trained with the pairwise ranking loss; ``time``: normalised frame index."""
+    """``learned``: MLP scorer g_psi trained with the pairwise ranking loss;
+    ``time``: normalised frame index t / (T_i - 1) of each demo."""
     normalise: PhaseNorm = "global"
     """(not in the paper) ``global`` min-max over all frames keeps partial progress of demos that stop early;
     ``per_demo`` stretches every demo to span [0, 1]."""
@@ -53,7 +54,8 @@ class PacerConfig:
     eps: float = 1e-6
     """epsilon in z = r / (MAD + eps) and in y / (||y|| + eps)."""
     z_score: ZScore = "paper"
-    """``paper``: z = r / MAD (Eq. of Sec. 3.4). ``centred`` (not in the paper): z = max(r - median r, 0) / MAD,
+    """``paper``: z = r / MAD (Sec. 3.4).
+    ``centred`` (not in the paper): z = max(r - median r, 0) / MAD,
     which keeps inliers near z = 0 whatever the action dimension."""
     residual: Residual = "raw"
     """``raw``: r = ||a - alpha_a^(-i)||. ``pace`` (not in the paper): residuals of the action per unit of
@@ -65,11 +67,12 @@ class PacerConfig:
     eta_0: float = 0.5
     """Maximum speed blend eta_0 toward beta_a[b] (Sec. 3.5 step 4)."""
     kappa: float = 0.0
-    """EMA strength: kappa_{i,t} = kappa (1 - w_t)(1 - w_{t-1}) (Sec. 3.5 step 5; schedule not in the paper)."""
+    """EMA strength: kappa_{i,t} = kappa (1 - w_t)(1 - w_{t-1}) (Sec. 3.5 step 5; the schedule is not in
+    the paper)."""
     tangent: Tangent = "auto"
-    """Ribbon direction t_dir: ``state`` t_s, ``action`` t_a (no sideways attenuation, as the paper's indicator
-    says), or ``auto``: t_s when the action lives in the state's velocity space (same dimension and actions
-    aligned with state finite differences), else t_a."""
+    """Ribbon direction t_dir: ``state`` t_s, ``action`` t_a (no sideways attenuation, as the paper's
+    indicator says), or ``auto``: t_s when the action lives in the state's velocity space (same dimension
+    and actions aligned with state finite differences), else t_a."""
     no_support: NoSupport = "keep"
     """(not in the paper) frames of a bin that no other demo reaches: ``keep`` (w = 1, label unchanged, no
     evidence either way) or ``widen`` (use the nearest bins that other demos do reach)."""
@@ -103,7 +106,9 @@ class PacerConfig:
             if getattr(self, name) not in allowed.__args__:
                 raise ValueError(f"invalid PacerConfig: {name} must be one of {allowed.__args__}")
         if self.phase.method not in PhaseMethod.__args__ or self.phase.normalise not in PhaseNorm.__args__:
-            raise ValueError("invalid PacerConfig: phase.method must be learned|time, phase.normalise global|per_demo")
+            raise ValueError(
+                "invalid PacerConfig: phase.method must be learned|time, phase.normalise global|per_demo"
+            )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

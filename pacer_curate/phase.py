@@ -41,7 +41,9 @@ def normalise_scores(score: np.ndarray, episode: np.ndarray, how: PhaseNorm) -> 
     return np.where(span > 0, (score - lo) / np.where(span > 0, span, 1.0), 0.0)
 
 
-def sample_pairs(episode: np.ndarray, n_pairs: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def sample_pairs(
+    episode: np.ndarray, n_pairs: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Sample ``n_pairs`` frame pairs (earlier, later) from the same demo, uniformly over frames.
 
     The first frame is drawn uniformly among frames of demos with >= 2 frames, the second uniformly among
@@ -91,7 +93,9 @@ def learned_phase(
     e_all = torch.from_numpy(early).view(config.steps, -1)
     l_all = torch.from_numpy(late).view(config.steps, -1)
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a tiny MLP: threads only add overhead, and results stay thread-count independent
+    torch.set_num_threads(
+        1
+    )  # a tiny MLP: threads only add overhead, and results stay thread-count independent
     try:
         for step in tqdm(range(config.steps), desc="phase (ranking loss)", disable=not progress, leave=False):
             g = scorer(xt[torch.cat([l_all[step], e_all[step]])]).squeeze(-1)

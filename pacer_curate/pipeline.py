@@ -46,15 +46,21 @@ class CurationResult:
 def _validate(state: np.ndarray, action: np.ndarray, episode: np.ndarray, *others: np.ndarray | None) -> None:
     n = len(episode)
     if state.ndim != 2 or action.ndim != 2:
-        raise ValueError(f"state and action must be 2-D (frames x dims); got {state.shape} and {action.shape}")
+        raise ValueError(
+            f"state and action must be 2-D (frames x dims); got {state.shape} and {action.shape}"
+        )
     for name, arr in [("state", state), ("action", action)] + [("group/frame_index", o) for o in others]:
         if arr is not None and len(arr) != n:
-            raise ValueError(f"{name} has {len(arr)} frames but episode_index has {n}; pass arrays of one length")
+            raise ValueError(
+                f"{name} has {len(arr)} frames but episode_index has {n}; pass arrays of one length"
+            )
     for name, arr in [("state", state), ("action", action)]:
         bad = ~np.isfinite(arr)
         if bad.any():
             frame = int(np.flatnonzero(bad.any(axis=1))[0])
-            raise ValueError(f"{name} has NaN/inf values (first at frame {frame}); clean or drop those frames")
+            raise ValueError(
+                f"{name} has NaN/inf values (first at frame {frame}); clean or drop those frames"
+            )
     if n == 0:
         raise ValueError("no frames to curate")
 
@@ -81,10 +87,9 @@ def choose_tangent(state: np.ndarray, action: np.ndarray, episode: np.ndarray, m
 
 def _widen_support(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, stats: LooStats) -> None:
     """``no_support='widen'``: for bins no other demo reaches, pool the nearest bins that others do reach."""
-    for b, demo in {(int(b), int(e)) for b, e in zip(bin_index[stats.support == 0], episode[stats.support == 0])}:
-        others = episode != demo
-        if not others.any():
-            return
+    alone = stats.support == 0
+    for b, demo in {(int(b), int(e)) for b, e in zip(bin_index[alone], episode[alone], strict=True)}:
+        others = episode != demo  # never empty: a group has >= 2 demos
         distance = np.abs(bin_index[others] - b)
         pool = np.flatnonzero(others)[distance == distance.min()]
         rows = np.flatnonzero((bin_index == b) & (episode == demo))
@@ -98,7 +103,12 @@ def _widen_support(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarra
 
 
 def _curate_group(
-    state: np.ndarray, action: np.ndarray, episode: np.ndarray, cfg: PacerConfig, seed: int, progress: bool,
+    state: np.ndarray,
+    action: np.ndarray,
+    episode: np.ndarray,
+    cfg: PacerConfig,
+    seed: int,
+    progress: bool,
     timings: dict[str, float],
 ) -> dict:
     """Algorithm 1 for one task; frames sorted by (episode, frame)."""
@@ -130,15 +140,31 @@ def _curate_group(
     direction = (ribbon.t_s if tangent == "state" else ribbon.t_a)[bin_index]
     anchor = np.where(supported[:, None], stats.anchor, work)  # no evidence: the label is kept
     target = pseudo_labels(
-        work, anchor, weight, direction, np.nan_to_num(ribbon.beta_a[bin_index]),
-        lambda_debias=cfg.lambda_debias, rho_0=cfg.rho_0, eta_0=cfg.eta_0, state_tangent=tangent == "state",
+        work,
+        anchor,
+        weight,
+        direction,
+        np.nan_to_num(ribbon.beta_a[bin_index]),
+        lambda_debias=cfg.lambda_debias,
+        rho_0=cfg.rho_0,
+        eta_0=cfg.eta_0,
+        state_tangent=tangent == "state",
     )
     target = ema_smooth(target * pace[:, None], weight, episode, cfg.kappa)
     t4 = time.perf_counter()
     for stage, dt in [("phase", t1 - t0), ("ribbon", t2 - t1), ("trust", t3 - t2), ("repair", t4 - t3)]:
         timings[stage] = timings.get(stage, 0.0) + dt
-    return dict(phase=phase, bin=bin_index, weight=weight, target=target, residual=residual, z=z,
-                support=stats.support, ribbon=ribbon, tangent=tangent)
+    return dict(
+        phase=phase,
+        bin=bin_index,
+        weight=weight,
+        target=target,
+        residual=residual,
+        z=z,
+        support=stats.support,
+        ribbon=ribbon,
+        tangent=tangent,
+    )
 
 
 def curate(
@@ -176,7 +202,9 @@ def curate(
         action = action[:, None]
     episode = np.asarray(episode_index).astype(np.int64)
     _validate(state, action, episode, group, frame_index)
-    groups = np.full(len(episode), -1, dtype=np.int64) if group is None else np.asarray(group).astype(np.int64)
+    groups = (
+        np.full(len(episode), -1, dtype=np.int64) if group is None else np.asarray(group).astype(np.int64)
+    )
     frames = np.arange(len(episode)) if frame_index is None else np.asarray(frame_index)
     order = np.lexsort((frames, episode))
     if np.any(groups[order][1:] != groups[order][:-1]) and np.any(
@@ -202,14 +230,17 @@ def curate(
             raise ValueError(
                 f"{label} has only {n_demos} demonstration; leave-one-out consensus needs >= 2{hint}"
             )
-        res = _curate_group(state[rows], action[rows], episode[rows], cfg, cfg.seed + max(int(g), 0),
-                            progress, timings)
+        res = _curate_group(
+            state[rows], action[rows], episode[rows], cfg, cfg.seed + max(int(g), 0), progress, timings
+        )
         for key in out:
             out[key][rows] = res[key]
         ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
         low = float(np.mean(res["weight"] < 0.5))
         if low > DOWNWEIGHT_WARNING:
-            hint = " try z_score='centred'" if cfg.z_score == "paper" else " check the phase and the bin count"
+            hint = (
+                " try z_score='centred'" if cfg.z_score == "paper" else " check the phase and the bin count"
+            )
             warnings.append(
                 f"{label}: {low:.0%} of frames have trust w < 0.5, more than local slip-ups explain;{hint}"
             )

@@ -85,7 +85,12 @@ class Ribbon:
 
 
 def compute_ribbon(
-    state: np.ndarray, action: np.ndarray, speed: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int
+    state: np.ndarray,
+    action: np.ndarray,
+    speed: np.ndarray,
+    bin_index: np.ndarray,
+    episode: np.ndarray,
+    bins: int,
 ) -> Ribbon:
     """ROBUSTBINSTATS of Algorithm 1: medians, magnitudes, tangents and MAD per phase bin."""
     d_a, d_x = action.shape[1], state.shape[1]

@@ -5,7 +5,8 @@ the same bin, so that no demonstration validates itself:
 
     alpha_a^(-i)[b] = median{a_ju : (j,u) in I_b^(-i)}
     r_it            = ||a_it - alpha_a^(-i)[b]||
-    MAD^(-i)[b]     = 1.4826 median_{(j,u) in I_b^(-i)} | r_ju^(-i) - median r^(-i) |,   r_ju^(-i) = ||a_ju - alpha_a^(-i)[b]||
+    MAD^(-i)[b]     = 1.4826 median_{(j,u) in I_b^(-i)} | r_ju^(-i) - median r^(-i) |
+    r_ju^(-i)       = ||a_ju - alpha_a^(-i)[b]||
     z               = r_it / (MAD^(-i)[b] + eps)
     w               = max(1[z <= c] (1 - (z/c)^2)^2, w_min)
 
@@ -80,7 +81,9 @@ class LooStats:
 def loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
     """LOO statistics for every frame; one vectorised block per bin (no loop over frames)."""
     n, d = action.shape
-    stats = LooStats(np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64))
+    stats = LooStats(
+        np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64)
+    )
     order = np.argsort(bin_index, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(bin_index, minlength=bins))]
     for b in range(bins):

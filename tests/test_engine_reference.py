@@ -36,9 +36,9 @@ def reference_curation(state, action, episode, bins, cfg: PacerConfig, tangent: 
             diff = (medians[filled[-1]] - medians[filled[-2]]) / (filled[-1] - filled[-2])
         else:  # np.gradient's second-order formula on a non-uniform grid
             h1, h2 = b - filled[j - 1], filled[j + 1] - b
-            diff = (h1**2 * medians[filled[j + 1]] - h2**2 * medians[filled[j - 1]] + (h2**2 - h1**2) * medians[b]) / (
-                h1 * h2 * (h1 + h2)
-            )
+            diff = (
+                h1**2 * medians[filled[j + 1]] - h2**2 * medians[filled[j - 1]] + (h2**2 - h1**2) * medians[b]
+            ) / (h1 * h2 * (h1 + h2))
         norm = np.linalg.norm(diff)
         return diff / norm if norm > 1e-12 else np.zeros_like(diff)
 
@@ -50,7 +50,11 @@ def reference_curation(state, action, episode, bins, cfg: PacerConfig, tangent: 
         r_others = np.array([np.linalg.norm(action[j] - anchor) for j in others])
         mad = 1.4826 * np.median(np.abs(r_others - np.median(r_others)))
         r = np.linalg.norm(action[k] - anchor)
-        z = r / (mad + cfg.eps) if cfg.z_score == "paper" else max(r - np.median(r_others), 0) / (mad + cfg.eps)
+        z = (
+            r / (mad + cfg.eps)
+            if cfg.z_score == "paper"
+            else max(r - np.median(r_others), 0) / (mad + cfg.eps)
+        )
         w = max((1 - (z / cfg.tukey_c) ** 2) ** 2 if z <= cfg.tukey_c else 0.0, cfg.w_min)
         weight[k] = w
         anchor_of[k] = anchor

@@ -1,0 +1,104 @@
+"""Edge cases get a clear error or a documented behaviour, never NaN."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.pipeline import curate
+
+FAST = PacerConfig(phase=PhaseConfig(steps=20, pairs_per_step=64))
+
+
+def _finite(res) -> None:
+    for key in ("phase", "weight", "target", "residual", "z"):
+        assert np.all(np.isfinite(getattr(res, key))), key
+
+
+def _demos(lengths, d=2, seed=0):
+    rng = np.random.default_rng(seed)
+    n = sum(lengths)
+    return (
+        rng.normal(size=(n, d)).cumsum(0),
+        rng.normal(size=(n, d)),
+        np.repeat(np.arange(len(lengths)), lengths),
+    )
+
+
+def test_one_demo_only_is_a_clear_error():
+    state, action, episode = _demos([20])
+    with pytest.raises(ValueError, match="only 1 demonstration.*>= 2"):
+        curate(state, action, episode, FAST)
+
+
+def test_one_task_with_one_demo_is_a_clear_error_that_suggests_pooling():
+    state, action, episode = _demos([20, 20, 20])
+    with pytest.raises(ValueError, match="task 1 has only 1 demonstration.*pool"):
+        curate(state, action, episode, FAST, group=np.repeat([0, 0, 1], 20))
+
+
+@pytest.mark.parametrize("short", [1, 2])
+def test_demos_of_length_one_or_two_are_curated_without_nan(short):
+    state, action, episode = _demos([30, short, 25])
+    res = curate(state, action, episode, FAST)
+    _finite(res)
+
+
+def test_only_one_frame_demos_cannot_learn_a_phase_but_time_works():
+    state, action, episode = _demos([1, 1, 1])
+    with pytest.raises(ValueError, match="at least 2 frames.*'time'"):
+        curate(state, action, episode, FAST)
+    _finite(curate(state, action, episode, PacerConfig(phase=PhaseConfig(method="time"))))
+
+
+def test_constant_actions_have_zero_mad_and_full_trust():
+    state, _, episode = _demos([20, 30, 25])
+    action = np.ones((75, 3))
+    res = curate(state, action, episode, FAST)
+    _finite(res)
+    np.testing.assert_array_equal(res.weight, 1.0)
+    np.testing.assert_allclose(res.target, action)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("key", ["state", "action"])
+def test_non_finite_input_is_a_clear_error(bad, key):
+    state, action, episode = _demos([10, 10])
+    {"state": state, "action": action}[key][4, 1] = bad
+    with pytest.raises(ValueError, match=f"{key} has NaN/inf values \\(first at frame 4\\)"):
+        curate(state, action, episode, FAST)
+
+
+def test_mismatched_lengths_are_a_clear_error():
+    state, action, episode = _demos([10, 10])
+    with pytest.raises(ValueError, match="action has 19 frames but episode_index has 20"):
+        curate(state, action[:-1], episode, FAST)
+
+
+def test_empty_bins_are_nan_in_the_ribbon_only():
+    state, action, episode = _demos([6, 7, 5])
+    res = curate(state, action, episode, PacerConfig(bins=96, phase=PhaseConfig(method="time")))
+    _finite(res)
+    ribbon = res.ribbons[-1]
+    assert (ribbon.count == 0).any() and np.isnan(ribbon.alpha_a[ribbon.count == 0]).all()
+
+
+def test_frames_no_other_demo_reaches_keep_their_label_by_default():
+    state, action, episode = _demos([40, 23])
+    phase_cfg = PhaseConfig(method="time")
+    res = curate(state, action, episode, PacerConfig(bins=200, phase=phase_cfg))
+    alone = res.support == 0
+    assert alone.any()
+    np.testing.assert_array_equal(res.weight[alone], 1.0)
+    np.testing.assert_allclose(res.target[alone], action[alone])
+    widened = curate(state, action, episode, PacerConfig(bins=200, phase=phase_cfg, no_support="widen"))
+    assert (widened.support > 0).all()
+    _finite(widened)
+
+
+def test_invalid_hyperparameters_are_rejected():
+    with pytest.raises(ValueError, match="w_min must be in"):
+        PacerConfig(w_min=2.0)
+    with pytest.raises(ValueError, match="z_score must be one of"):
+        PacerConfig(z_score="robust")
