@@ -105,6 +105,18 @@ def test_downweighted_points_are_exactly_the_frames_below_threshold(curated, tmp
         assert red == [k for k in low if k < len(frames) - 1]  # segment k starts at frame k
 
 
+def test_ground_truth_corruption_is_marked_at_its_frames(curated, recording):
+    entities, _ = recording
+    for ep in range(len(curated.lengths)):
+        frames = _episode(curated.frames, ep)
+        bad = frames.loc[frames["ground_truth.corrupted"] > 0.5, "frame_index"].tolist()
+        path = P.episode_weight(ep, "ground_truth")
+        if bad:
+            assert entities[path].times["frame_index"] == bad
+        else:
+            assert path not in entities
+
+
 def test_fixture_has_both_downweighted_and_borderline_frames(curated):
     w = curated.frames["pacer.weight"]
     assert (w < 0.5).sum() > 0 and (w == 0.5).sum() > 0  # the strict comparison above is exercised
@@ -198,3 +210,38 @@ def test_names_are_flattened_and_made_entity_safe(names, dim, expected):
 )
 def test_spatial_dims_from_names_or_shape(names, expected):
     assert spatial_dims(names, len(names)) == expected
+
+
+def test_viewer_that_cannot_start_falls_back_to_a_file(curated, tmp_path, monkeypatch):
+    import rerun as rr
+
+    def broken_spawn(self, **kwargs):
+        raise RuntimeError("no rerun binary")
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(rr.RecordingStream, "spawn", broken_spawn)
+    monkeypatch.chdir(tmp_path)
+    written = log_curation(curated.root, episodes=[1], spawn=True)
+    assert written == tmp_path / "curated.inspect.rrd"
+    entities, _ = read_rrd(written)
+    assert entities[P.episode_weight(1, "value")].rows == curated.lengths[1]
+
+
+def test_three_d_position_is_logged_as_a_3d_path(tmp_path):
+    import rerun as rr
+
+    from pacer_curate.viz.bench import synthetic_curation
+    from pacer_curate.viz.inspect import log_dataset
+
+    ds = synthetic_curation(episodes=2, frames=20, d_a=3, bins=8)
+    out = tmp_path / "3d.rrd"
+    rec = rr.RecordingStream("pacer_curate_test", recording_id="3d")
+    rec.save(out)
+    log_dataset(rec, ds, 0.5)
+    rec.flush()
+    rec.disconnect()
+    entities, _ = read_rrd(out)
+    strips = entities[P.space_path(0)].static["LineStrips3D:strips"][0]
+    assert len(strips) == 19 and all(len(point) == 3 for seg in strips for point in seg)
+    assert entities[P.space_position(1)].rows == 20
+    assert "LineStrips3D:strips" in entities[P.space_ribbon(-1)].static

@@ -21,27 +21,30 @@ def curated(tmp_path_factory: pytest.TempPathFactory):
     return write_curated_fixture(tmp_path_factory.mktemp("report") / "curated")
 
 
+@pytest.fixture(scope="module")
+def html_report(curated, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("html") / "report.html"
+    result = CliRunner().invoke(app, [str(curated.root), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out.read_text()
+
+
 def _figures(page: str) -> dict[str, bytes]:
     found = re.findall(r'<figure id="([a-z_]+)"><img [^>]*src="data:image/png;base64,([^"]+)"', page)
     return {name: base64.b64decode(data) for name, data in found}
 
 
-def test_html_report_embeds_every_expected_figure_as_png(curated, tmp_path):
-    out = tmp_path / "report.html"
-    result = CliRunner().invoke(app, [str(curated.root), "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    figures = _figures(out.read_text())
+def test_html_report_embeds_every_expected_figure_as_png(html_report):
+    figures = _figures(html_report)
     assert list(figures) == ["ribbon", "heatmap", "summary", "worst_segments", "paths"]
     for png in figures.values():
         image = mpimg.imread(io.BytesIO(png), format="png")
         assert image.shape[0] > 100 and image.shape[1] > 300
-    assert 'src="http' not in out.read_text()  # self-contained
+    assert 'src="http' not in html_report  # self-contained
 
 
-def test_html_report_lists_the_worst_segments_of_the_dataset(curated, tmp_path):
-    out = tmp_path / "r.html"
-    write_report(curated.root, out)
-    page = out.read_text()
+def test_html_report_lists_the_worst_segments_of_the_dataset(curated, html_report):
+    page = html_report
     segments = downweighted_segments(load_curated(curated.root))
     assert len(segments) == 2  # the fixture perturbs episodes 0 and 2
     table = page.split('id="worst_segments_table"')[1]

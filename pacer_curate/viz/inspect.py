@@ -8,6 +8,7 @@ w (Sec. 3.4-3.5) on the time lines ``frame_index``, ``timestamp`` and ``phase``,
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -41,16 +42,24 @@ def phase_ticks(phase: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(phase, dtype=np.float64) * P.PHASE_TICKS).astype(np.int64)
 
 
+@functools.lru_cache(maxsize=4096)
+def _lines(colour: tuple, name: str, width: float) -> rr.SeriesLines:
+    return rr.SeriesLines(colors=[colour], names=[name], widths=[width])
+
+
+@functools.lru_cache(maxsize=4096)
+def _points(colour: tuple, name: str, marker: str) -> rr.SeriesPoints:
+    return rr.SeriesPoints(colors=[colour], names=[name], markers=[marker], marker_sizes=[3.0])
+
+
 def _series_style(rec: rr.RecordingStream, path: str, colour: tuple, name: str, width: float = 1.5) -> None:
-    rec.log(path, rr.SeriesLines(colors=[colour], names=[name], widths=[width]), static=True)
+    rec.log(path, _lines(colour, name, width), static=True)  # styles are cached: one per (colour, name)
 
 
-def _points_style(rec: rr.RecordingStream, path: str, name: str) -> None:
-    rec.log(
-        path,
-        rr.SeriesPoints(colors=[P.DOWN], names=[name], markers=["circle"], marker_sizes=[3.0]),
-        static=True,
-    )
+def _points_style(
+    rec: rr.RecordingStream, path: str, name: str, colour: tuple = P.DOWN, marker: str = "circle"
+) -> None:
+    rec.log(path, _points(colour, name, marker), static=True)
 
 
 def _send_scalars(rec: rr.RecordingStream, path: str, indexes: list, values: np.ndarray) -> None:
@@ -137,11 +146,7 @@ def log_episode(rec: rr.RecordingStream, ds: CuratedDataset, episode: int, thres
     if ds.corrupted is not None and ds.corrupted[rows].any():
         bad = rows[ds.corrupted[rows]]
         path = P.episode_weight(episode, "ground_truth")
-        rec.log(
-            path,
-            rr.SeriesPoints(colors=[P.TRUTH], names=["ground truth: corrupted"], markers=["cross"]),
-            static=True,
-        )
+        _points_style(rec, path, "ground truth: corrupted", P.TRUTH, "cross")
         _send_scalars(rec, path, _episode_indexes(ds, bad), np.zeros(len(bad)))
     ends = rows[[0, -1]]
     path = P.episode_weight(episode, "threshold")
@@ -167,12 +172,14 @@ def log_space(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> 
         if len(rows) > 1:
             segments = np.stack([pos[:-1], pos[1:]], axis=1)
             rec.log(
-                P.space_path(int(episode)), strips(segments, colors=colours[:-1], radii=[0.004]), static=True
+                P.space_path(int(episode)),
+                strips(segments, colors=colours[:-1], radii=[P.PATH_RADIUS]),
+                static=True,
             )
         rec.send_columns(
             P.space_position(int(episode)),
             indexes=_episode_indexes(ds, rows),
-            columns=points.columns(positions=pos, colors=colours, radii=np.full(len(rows), 0.012)),
+            columns=points.columns(positions=pos, colors=colours, radii=np.full(len(rows), P.POINT_RADIUS)),
         )
     if source == "state":
         for group, rib in ribbon_groups(ds).items():
@@ -180,7 +187,9 @@ def log_space(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> 
             alpha_s = alpha_s[np.isfinite(alpha_s).all(axis=1)]
             if len(alpha_s) > 1:
                 rec.log(
-                    P.space_ribbon(group), strips([alpha_s], colors=[P.MEDIAN], radii=[0.008]), static=True
+                    P.space_ribbon(group),
+                    strips([alpha_s], colors=[P.MEDIAN], radii=[P.RIBBON_RADIUS]),
+                    static=True,
                 )
     return True
 
@@ -268,7 +277,8 @@ def build_blueprint(ds: CuratedDataset, threshold: float, *, active_tab: int = 0
     if has_space:
         side.insert(0, space_view(origin="space", name="paths (red: w < threshold)"))
     overview = [_stack(ribbon_views)] if ribbon_views else []
-    tabs = [rrb.Horizontal(*overview, rrb.Vertical(*side), name="overview")]
+    shares = [3, 2, 2, 2] if has_space else None
+    tabs = [rrb.Horizontal(*overview, rrb.Vertical(*side, row_shares=shares), name="overview")]
     for episode in worst[:MAX_EPISODE_TABS]:
         g = P.group_name(group_of.get(episode, -1))
         plots = [
@@ -345,34 +355,48 @@ def log_curation(
     )
     blueprint = build_blueprint(ds, threshold)
     if save is None and web:
-        uri = rec.serve_grpc(default_blueprint=blueprint)
-    elif save is None and spawn and display_available():
-        rec.spawn(default_blueprint=blueprint)
-        log_dataset(rec, ds, threshold)
-        rec.flush()
+        _serve_web(rec, ds, threshold, blueprint, serve_seconds)
         return None
-    else:
-        target = Path(save) if save is not None else default_rrd_path(Path(dataset_root))
-        if target.suffix != ".rrd":
-            raise ValueError(f"--save {target}: the file must end in .rrd (e.g. --save inspect.rrd)")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(target, default_blueprint=blueprint)
-        log_dataset(rec, ds, threshold)
-        rec.flush()
-        rec.disconnect()
-        typer.echo(f"wrote {target}; open it with: rerun {target}")
-        return target
+    if save is None and spawn and display_available():
+        try:
+            rec.spawn(default_blueprint=blueprint)
+        except Exception as err:  # no viewer binary, no GPU...: fall back to a file
+            typer.echo(f"could not start the Rerun viewer ({err}); writing a file instead", err=True)
+        else:
+            log_dataset(rec, ds, threshold)
+            rec.flush()
+            return None
+    target = Path(save) if save is not None else default_rrd_path(Path(dataset_root))
+    if target.suffix != ".rrd":
+        raise ValueError(f"--save {target}: the file must end in .rrd (e.g. --save inspect.rrd)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    rec.save(target, default_blueprint=blueprint)
+    log_dataset(rec, ds, threshold)
+    rec.flush()
+    rec.disconnect()
+    typer.echo(f"wrote {target}; open it with: rerun {target}")
+    return target
+
+
+def _serve_web(
+    rec: rr.RecordingStream,
+    ds: CuratedDataset,
+    threshold: float,
+    blueprint: rrb.Blueprint,
+    serve_seconds: float | None,
+) -> None:
+    """Serve the recording over gRPC and the web viewer on localhost until Ctrl-C (or ``serve_seconds``)."""
+    uri = rec.serve_grpc(default_blueprint=blueprint)
     log_dataset(rec, ds, threshold)
     rr.serve_web_viewer(connect_to=uri, open_browser=False)
-    typer.echo(f"serving the web viewer on http://localhost:9090/?url={uri} (gRPC {uri}); Ctrl-C stops it")
+    typer.echo(f"serving the web viewer on http://localhost:9090/?url={uri}; Ctrl-C stops it")
+    deadline = time.monotonic() + serve_seconds if serve_seconds is not None else None
     try:
-        deadline = time.monotonic() + serve_seconds if serve_seconds is not None else None
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     rec.disconnect()
-    return None
 
 
 app = typer.Typer(add_completion=False, help="Inspect a curated dataset in the Rerun viewer.")

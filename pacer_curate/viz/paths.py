@@ -15,6 +15,7 @@ THRESHOLD = (120, 120, 120)  # the threshold line
 TRUTH = (148, 103, 189)  # ground-truth corrupted frames (synthetic/recipe datasets): purple crosses at w = 0
 MEDIAN = (255, 127, 14)  # ribbon median alpha: orange
 BAND = (255, 187, 120)  # ribbon median +- MAD: light orange
+PATH_RADIUS, RIBBON_RADIUS, POINT_RADIUS = -1.0, -2.0, -5.0  # negative: UI points, whatever the scene scale
 TRUSTED_LO, TRUSTED_HI = np.array([158, 202, 225]), np.array([8, 69, 148])  # path colour for w in [thr, 1]
 
 

@@ -46,11 +46,20 @@ def _rgb(colour: tuple) -> tuple:
     return tuple(c / 255 for c in colour)
 
 
+def _ribbon_grid(d_a: int) -> tuple[int, int]:
+    """(columns, rows) of the ribbon figure: one panel per action dimension plus the magnitudes."""
+    ncols = min(d_a + 1, 4)
+    return ncols, -(-(d_a + 1) // ncols)
+
+
 def draw_ribbon(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
     """Per action dimension: alpha_a[b] +- MAD[b] over the raw actions against phase; then beta_a, beta_s."""
     groups = ribbon_groups(ds)
     d_a = ds.raw_action.shape[1]
-    axes = np.atleast_1d(fig.subplots(1, d_a + 1, squeeze=False)[0])
+    ncols, nrows = _ribbon_grid(d_a)
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax in axes[d_a + 1 :]:
+        ax.axis("off")
     shown = ds.episodes[:MAX_EPISODE_LINES]
     for j, ax in enumerate(axes[:d_a]):
         for ep in shown:
@@ -67,7 +76,7 @@ def draw_ribbon(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
             ax.plot(centre, median, color=_rgb(P.MEDIAN), lw=2, label=label)
         ax.set(title=f"action {ds.action_names[j]}", xlabel="phase")
     axes[0].legend(loc="best", fontsize=7)
-    ax = axes[-1]
+    ax = axes[d_a]
     for g, rib in groups.items():
         centre = 0.5 * (rib["phase_lo"].to_numpy(float) + rib["phase_hi"].to_numpy(float))
         suffix = "" if len(groups) == 1 else f" {P.group_name(g)}"
@@ -82,7 +91,9 @@ def draw_ribbon(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
 
 def draw_heatmap(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
     """Mean trust per (episode, phase bin); grey where an episode has no frame in the bin."""
-    bins = int(ds.curation.get("config", {}).get("bins", 50)) if ds.curation else 50
+    bins = (
+        int(ds.ribbon["bin"].max()) + 1 if ds.ribbon is not None and len(ds.ribbon) else 50
+    )  # the ribbon's B
     episodes, matrix = weight_heatmap(ds, bins=max(1, min(bins, 100)))
     ax = fig.subplots()
     cmap = plt.get_cmap("RdYlGn").with_extremes(bad="lightgrey")
@@ -94,6 +105,11 @@ def draw_heatmap(fig: Canvas, ds: CuratedDataset, threshold: float) -> None:
         vmax=1,
         extent=(0, 1, len(episodes), 0),
     )
+    if ds.corrupted is not None and ds.corrupted.any():
+        _, truth = weight_heatmap(ds, bins=matrix.shape[1], values=ds.corrupted)
+        rows, cols = np.nonzero(np.nan_to_num(truth) >= 0.5)
+        ax.scatter((cols + 0.5) / matrix.shape[1], rows + 0.5, s=12, c="black", marker="x", lw=0.8)
+        ax.set_title("x: ground truth corrupted", loc="right", fontsize=8)
     step = max(1, len(episodes) // 20)
     ax.set_yticks(np.arange(0, len(episodes), step) + 0.5, [str(e) for e in episodes[::step]])
     ax.set(
@@ -176,7 +192,12 @@ def figures(ds: CuratedDataset, threshold: float) -> list[tuple[str, str, Callab
     out: list[tuple[str, str, Callable[[Canvas], None], float]] = []
     if ribbon_groups(ds):
         out.append(
-            ("ribbon", "Ribbon: per-phase median action +- MAD", lambda f: draw_ribbon(f, ds, threshold), 3.6)
+            (
+                "ribbon",
+                "Ribbon: per-phase median action +- MAD",
+                lambda f: draw_ribbon(f, ds, threshold),
+                3.6 * _ribbon_grid(ds.raw_action.shape[1])[1],
+            )
         )
     out += [
         ("heatmap", "Trust heat map (episodes x phase)", lambda f: draw_heatmap(f, ds, threshold), 3.8),
@@ -240,7 +261,11 @@ def write_report(dataset_root: Path, out: Path, *, threshold: float = DEFAULT_TH
     summary = episode_summary(ds, threshold)
     worst = summary.sort_values(["fraction_downweighted", "mean_weight"], ascending=[False, True]).head(20)
     segments = downweighted_segments(ds, threshold).head(20)
-    fmt = {"mean_weight": ".3f", "fraction_downweighted": ".1%", "phase_lo": ".2f", "phase_hi": ".2f"}
+    fmt = {"mean_weight": ".3f", "fraction_downweighted": ".1%", "fraction_corrupted": ".1%"}
+    fmt |= {"phase_lo": ".2f", "phase_hi": ".2f"}
+    episode_columns = ["episode", "frames", "mean_weight", "fraction_downweighted", "segments"]
+    if "fraction_corrupted" in summary:  # ground truth of synthetic/recipe datasets
+        episode_columns.append("fraction_corrupted")
     segment_columns = ["episode", "start_frame", "end_frame", "frames", "phase_lo", "phase_hi", "mean_weight"]
     title = f"PACER curation report: {html.escape(Path(dataset_root).resolve().name)}"
     page = f"""<!doctype html>
@@ -253,7 +278,7 @@ td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}</style>
 {(ds.weight < threshold).mean():.1%} of frames have w &lt; {threshold:g} (down-weighted, red).</p>
 {"".join(parts)}
 <h2 id="worst_episodes">Worst episodes</h2>
-{_table(worst, ["episode", "frames", "mean_weight", "fraction_downweighted", "segments"], fmt)}
+{_table(worst, episode_columns, fmt)}
 <h2 id="worst_segments_table">Worst segments</h2>
 {_table(segments, segment_columns, fmt)}
 </body></html>

@@ -48,7 +48,9 @@ def take_screenshots(
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     ds = load_curated(dataset)
     out_dir.mkdir(parents=True, exist_ok=True)
-    viewer = ViewerClient.spawn(headless=True, port=port, hide_welcome_screen=True, executable_path=executable)
+    viewer = ViewerClient.spawn(
+        headless=True, port=port, hide_welcome_screen=True, executable_path=executable
+    )
     written = []
     try:
         time.sleep(3.0)

@@ -14,40 +14,37 @@ DEFAULT_THRESHOLD = 0.5
 """Frames with trust w below this are "down-weighted" (drawn red, as in the paper's Fig. 1)."""
 
 
-def runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Half-open ``[start, stop)`` index ranges of the consecutive True runs of a 1-D boolean mask."""
-    padded = np.concatenate([[False], np.asarray(mask, bool), [False]])
-    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
-    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 def downweighted_segments(ds: CuratedDataset, threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
     """Consecutive frames of one episode with w < threshold, worst first.
 
     Severity is the summed trust deficit ``sum(1 - w)`` over the segment, so a long, strongly
-    down-weighted segment ranks above a single borderline frame.
+    down-weighted segment ranks above a single borderline frame. Vectorised over all episodes.
     """
-    rows = []
-    for ep in ds.episodes:
-        idx = np.flatnonzero(ds.episode == ep)
-        w = ds.weight[idx]
-        for start, stop in runs(w < threshold):
-            seg = idx[start:stop]
-            rows.append(
-                {
-                    "episode": int(ep),
-                    "start_frame": int(ds.frame_index[seg[0]]),
-                    "end_frame": int(ds.frame_index[seg[-1]]),
-                    "frames": int(stop - start),
-                    "phase_lo": float(ds.phase[seg].min()),
-                    "phase_hi": float(ds.phase[seg].max()),
-                    "mean_weight": float(ds.weight[seg].mean()),
-                    "min_weight": float(ds.weight[seg].min()),
-                    "severity": float((1.0 - ds.weight[seg]).sum()),
-                }
-            )
-    columns = ["episode", "start_frame", "end_frame", "frames", "phase_lo", "phase_hi", "mean_weight"]
-    frame = pd.DataFrame(rows, columns=[*columns, "min_weight", "severity"])
+    low = ds.weight < threshold
+    new_episode = np.concatenate([[True], ds.episode[1:] != ds.episode[:-1]])
+    starts = np.flatnonzero(low & (new_episode | ~np.concatenate([[False], low[:-1]])))
+    ends = np.flatnonzero(low & np.concatenate([new_episode[1:] | ~low[1:], [True]])) + 1
+    n = len(starts)
+    # reduceat over [start, end) pairs: interleave the bounds and keep every other result.
+    bounds = np.ravel(np.column_stack([starts, ends]))
+    bounds = bounds[bounds < len(ds.weight)]
+
+    def reduce(op: np.ufunc, values: np.ndarray) -> np.ndarray:
+        return op.reduceat(values, bounds)[::2][:n] if n else np.zeros(0)
+
+    frame = pd.DataFrame(
+        {
+            "episode": ds.episode[starts].astype(int),
+            "start_frame": ds.frame_index[starts].astype(int),
+            "end_frame": ds.frame_index[ends - 1].astype(int),
+            "frames": (ends - starts).astype(int),
+            "phase_lo": reduce(np.minimum, ds.phase),
+            "phase_hi": reduce(np.maximum, ds.phase),
+            "mean_weight": reduce(np.add, ds.weight) / np.maximum(ends - starts, 1),
+            "min_weight": reduce(np.minimum, ds.weight),
+            "severity": reduce(np.add, 1.0 - ds.weight),
+        }
+    )
     return frame.sort_values(["severity", "episode"], ascending=[False, True], ignore_index=True)
 
 
@@ -71,14 +68,20 @@ def episode_summary(ds: CuratedDataset, threshold: float = DEFAULT_THRESHOLD) ->
     return out.reset_index()
 
 
-def weight_heatmap(ds: CuratedDataset, bins: int = 50) -> tuple[np.ndarray, np.ndarray]:
-    """Mean trust per (episode, phase bin): ``(episodes (E,), matrix (E, bins))``, NaN in empty cells."""
+def weight_heatmap(
+    ds: CuratedDataset, bins: int = 50, values: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean trust (or of ``values``) per (episode, phase bin): ``(episodes (E,), matrix (E, bins))``.
+
+    NaN in cells where an episode has no frame.
+    """
+    values = ds.weight if values is None else np.asarray(values, dtype=np.float64)
     episodes = ds.episodes
     row = np.searchsorted(episodes, ds.episode)
     col = np.clip((ds.phase * bins).astype(np.int64), 0, bins - 1)
     total = np.zeros((len(episodes), bins))
     count = np.zeros((len(episodes), bins))
-    np.add.at(total, (row, col), ds.weight)
+    np.add.at(total, (row, col), values)
     np.add.at(count, (row, col), 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return episodes, np.where(count > 0, total / count, np.nan)
