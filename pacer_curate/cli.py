@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -276,7 +277,9 @@ def curate_dataset(
         }
         (tmp / "meta" / "pacer" / "curation.json").write_text(json.dumps(record, indent=2, default=_jsonable))
     for missing in written["videos"]["missing"]:
-        log(f"warning: video {missing} is missing in the input; OUT lists it but does not contain it")
+        log(
+            f"warning: video {missing} is missing in the input; OUT declares it without the file (copy it in)"
+        )
     return record
 
 
@@ -407,6 +410,7 @@ def curate_command(
     replace_action: Annotated[
         bool,
         typer.Option(
+            "--replace-action",
             help="Write the repaired target y* into the action column and keep the original as "
             "pacer.action_raw, so any LeRobot policy trains on repaired labels.",
             rich_help_panel=_IO,
@@ -415,6 +419,7 @@ def curate_command(
     pool_tasks: Annotated[
         bool,
         typer.Option(
+            "--pool-tasks",
             help="One consensus over all tasks instead of one per task_index (default: per task).",
             rich_help_panel=_IO,
         ),
@@ -422,7 +427,9 @@ def curate_command(
     overwrite: Annotated[
         bool,
         typer.Option(
-            help="Replace an existing OUT_REPO (only once the new one is complete).", rich_help_panel=_IO
+            "--overwrite",
+            help="Replace an existing OUT_REPO (only once the new one is complete).",
+            rich_help_panel=_IO,
         ),
     ] = False,
     bins: Annotated[
@@ -548,9 +555,10 @@ def curate_command(
         bool, typer.Option("--json", help="Print the run record (curation.json) as JSON on stdout only.")
     ] = False,
     inspect: Annotated[
-        bool, typer.Option(help="Open the diagnostics in Rerun when done (pacer-curate inspect OUT).")
+        bool,
+        typer.Option("--inspect", help="Open the diagnostics in Rerun when done (pacer-curate inspect OUT)."),
     ] = False,
-    debug: Annotated[bool, typer.Option(help="Show full tracebacks on errors.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
 ) -> None:
     values = {k: v for k, v in locals().items() if k in OPTION_FIELDS.values()}
     try:
@@ -637,7 +645,7 @@ def demo_command(
     seed: Annotated[int, typer.Option(help="Seed of the demonstrations and of PACER.")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only the metrics line.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run record as JSON on stdout.")] = False,
-    debug: Annotated[bool, typer.Option(help="Show full tracebacks on errors.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
 ) -> None:
     from pacer_curate.demo import run_demo
 
@@ -675,7 +683,7 @@ def _subapp(module: str, command: str) -> typer.Typer:
 def main(argv: list[str] | None = None) -> None:
     """Console script: ``demo`` / ``inspect`` / ``report`` subcommands, otherwise ``IN_REPO OUT_REPO``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if hasattr(signal, "SIGTERM"):
+    if hasattr(signal, "SIGTERM") and threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _sigterm_to_interrupt)  # a killed run cleans up like Ctrl-C
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     if argv and argv[0] == "demo":

@@ -13,18 +13,25 @@ from pathlib import Path
 
 import numpy as np
 
+from pacer_curate.config import PacerConfig
+
 DEMO_MARKER = ".pacer-demo"
 """File marking a folder as created by the demo (only such folders are replaced on a rerun)."""
 DEMO_TASK = "follow the reference path"
 
 
-def build_demo_dataset(root: Path, *, n_demos: int = 10, dim: int = 2, seed: int = 0) -> Path:
-    """Write the synthetic demonstrations as a LeRobot v3.0 dataset at ``root`` (must not exist)."""
+def build_demo_dataset(root: Path, *, n_demos: int = 10, dim: int = 2, seed: int = 0, **demo_kwargs) -> Path:
+    """Write the synthetic demonstrations as a LeRobot v3.0 dataset at ``root`` (must not exist).
+
+    ``demo_kwargs`` go to :func:`pacer_curate.synthetic.make_demos` (e.g. ``frames=(30, 45)``).
+    """
+    import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from pacer_curate.synthetic import make_demos
 
-    demos = make_demos(n_demos=n_demos, dim=dim, seed=seed)
+    datasets.disable_progress_bars()
+    demos = make_demos(n_demos=n_demos, dim=dim, seed=seed, **demo_kwargs)
     axes = ["x", "y", "z", "w"][:dim] if dim <= 4 else None
     features = {
         "observation.state": {"dtype": "float32", "shape": (dim,), "names": axes},
@@ -65,15 +72,25 @@ def _prepare(out: Path) -> None:
 
 
 def run_demo(
-    out: Path, *, n_demos: int = 10, seed: int = 0, quiet: bool = False, as_json: bool = False
+    out: Path,
+    *,
+    n_demos: int = 10,
+    seed: int = 0,
+    quiet: bool = False,
+    as_json: bool = False,
+    config: PacerConfig | None = None,
+    **demo_kwargs,
 ) -> dict:
-    """Build ``out/raw``, curate it into ``out/curated`` and return the run record (with ``detection``)."""
+    """Build ``out/raw``, curate it into ``out/curated`` and return the run record (with ``detection``).
+
+    ``config`` defaults to the paper's hyperparameters with ``seed``; ``demo_kwargs`` go to ``make_demos``.
+    """
     from pacer_curate.cli import run_and_report
-    from pacer_curate.config import PacerConfig
 
     if n_demos < 2:
         raise ValueError(f"--episodes {n_demos}: PACER's leave-one-out consensus needs >= 2 demonstrations")
     out = Path(out)
     _prepare(out)
-    raw = build_demo_dataset(out / "raw", n_demos=n_demos, seed=seed)
-    return run_and_report(raw, out / "curated", PacerConfig(seed=seed), quiet=quiet, as_json=as_json)
+    raw = build_demo_dataset(out / "raw", n_demos=n_demos, seed=seed, **demo_kwargs)
+    config = config or PacerConfig(seed=seed)
+    return run_and_report(raw, out / "curated", config, quiet=quiet, as_json=as_json)

@@ -44,6 +44,7 @@ def make_dataset(
     corrupted: bool = False,
     environment_state: bool = False,
     state_names: object = "flat",
+    data_files_size_in_mb: float | None = None,
     seed: int = 0,
 ) -> Path:
     """A LeRobot v3.0 dataset at ``root`` written with ``LeRobotDataset.create`` (``n_episodes`` per task)."""
@@ -64,7 +65,11 @@ def make_dataset(
     if corrupted:
         features["ground_truth.corrupted"] = {"dtype": "float32", "shape": (1,), "names": None}
     if video:
-        features[VIDEO_KEY] = {"dtype": "video", "shape": (32, 32, 3), "names": ["height", "width", "channels"]}
+        features[VIDEO_KEY] = {
+            "dtype": "video",
+            "shape": (32, 32, 3),
+            "names": ["height", "width", "channels"],
+        }
     ds = LeRobotDataset.create(
         repo_id="test/pacer_in",
         fps=30,
@@ -72,6 +77,7 @@ def make_dataset(
         root=root,
         use_videos=video,
         rgb_encoder=RGBEncoderConfig(vcodec="h264") if video else None,  # libsvtav1 crashes on tiny frames
+        data_files_size_in_mb=data_files_size_in_mb,  # tiny: one data file per episode
     )
     rng = np.random.default_rng(seed)
     for task, ep in demos_by_task(n_episodes, dim, tasks, seed):
@@ -93,7 +99,9 @@ def make_dataset(
     return root
 
 
-def write_v21_dataset(root: Path, *, n_episodes: int = 4, dim: int = 2, video: bool = False, seed: int = 0) -> Path:
+def write_v21_dataset(
+    root: Path, *, n_episodes: int = 4, dim: int = 2, video: bool = False, seed: int = 0
+) -> Path:
     """A LeRobot v2.1 dataset written by hand in the v2.1 layout (per-episode parquet, meta/*.jsonl).
 
     With ``video`` the feature is declared and each episode gets a small dummy ``.mp4`` file (its bytes are
@@ -132,7 +140,9 @@ def write_v21_dataset(root: Path, *, n_episodes: int = 4, dim: int = 2, video: b
         }
         table = pa.table(
             {
-                k: pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), dim) if v.ndim == 2 else pa.array(v)
+                k: pa.FixedSizeListArray.from_arrays(pa.array(v.reshape(-1)), dim)
+                if v.ndim == 2
+                else pa.array(v)
                 for k, v in cols.items()
             }
         )
@@ -144,10 +154,15 @@ def write_v21_dataset(root: Path, *, n_episodes: int = 4, dim: int = 2, video: b
             mp4.parent.mkdir(parents=True, exist_ok=True)
             mp4.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes([ep_idx]) * 64)
         numeric = {k: v for k, v in cols.items()}
-        ep_stats = compute_episode_stats(numeric, {k: {**features[k], "shape": tuple(features[k]["shape"])}
-                                                   for k in numeric})
-        stats.append({"episode_index": ep_idx, "stats": {k: {s: np.asarray(v).tolist() for s, v in d.items()}
-                                                         for k, d in ep_stats.items()}})
+        ep_stats = compute_episode_stats(
+            numeric, {k: {**features[k], "shape": tuple(features[k]["shape"])} for k in numeric}
+        )
+        stats.append(
+            {
+                "episode_index": ep_idx,
+                "stats": {k: {s: np.asarray(v).tolist() for s, v in d.items()} for k, d in ep_stats.items()},
+            }
+        )
         episodes.append({"episode_index": ep_idx, "tasks": ["follow the path"], "length": n})
         index += n
     info = {
@@ -169,7 +184,9 @@ def write_v21_dataset(root: Path, *, n_episodes: int = 4, dim: int = 2, video: b
     }
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     (root / "meta" / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in episodes))
-    (root / "meta" / "tasks.jsonl").write_text(json.dumps({"task_index": 0, "task": "follow the path"}) + "\n")
+    (root / "meta" / "tasks.jsonl").write_text(
+        json.dumps({"task_index": 0, "task": "follow the path"}) + "\n"
+    )
     (root / "meta" / "episodes_stats.jsonl").write_text("".join(json.dumps(s) + "\n" for s in stats))
     return root
 
@@ -195,7 +212,9 @@ def run_cli(args: list[str]) -> int:
 
 def data_table(root: Path) -> pa.Table:
     """All data parquet files of a v3.0 dataset as one table (schema metadata dropped)."""
-    tables = [pq.read_table(p).replace_schema_metadata(None) for p in sorted((root / "data").glob("*/*.parquet"))]
+    tables = [
+        pq.read_table(p).replace_schema_metadata(None) for p in sorted((root / "data").glob("*/*.parquet"))
+    ]
     return pa.concat_tables(tables)
 
 
