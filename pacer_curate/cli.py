@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import logging
 import os
 import signal
 import sys
@@ -646,11 +647,23 @@ def demo_command(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only the metrics line.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the run record as JSON on stdout.")] = False,
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
+    compare: Annotated[
+        bool, typer.Option(help="Also curate with the centred z-score (not in the paper) and print both.")
+    ] = True,
 ) -> None:
     from pacer_curate.demo import run_demo
 
     try:
         record = run_demo(out, n_demos=episodes, seed=seed, quiet=quiet, as_json=as_json)
+        centred = None
+        if compare and not as_json:
+            centred = run_and_report(
+                out / "raw",
+                out / "curated-centred",
+                PacerConfig(seed=seed, z_score="centred"),
+                quiet=True,
+                as_json=False,
+            )
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         raise typer.Exit(code=130) from None
@@ -664,6 +677,12 @@ def demo_command(
         f"recall {d['recall']:.3f}, AUROC {d['auroc']:.3f} ({record['summary']['frames']} frames, "
         f"{d['corrupted_fraction']:.1%} corrupted, {d['flagged_fraction']:.1%} flagged)"
     )
+    if centred is not None:
+        c = centred["detection"]
+        typer.echo(
+            f"same data with --z-score centred: precision {c['precision']:.3f}, recall {c['recall']:.3f}, "
+            f"AUROC {c['auroc']:.3f} ({c['flagged_fraction']:.1%} flagged); see docs/method.md"
+        )
 
 
 def _sigterm_to_interrupt(signum, frame) -> None:
@@ -686,6 +705,8 @@ def main(argv: list[str] | None = None) -> None:
     if hasattr(signal, "SIGTERM") and threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _sigterm_to_interrupt)  # a killed run cleans up like Ctrl-C
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    if "--debug" not in argv:  # curation reads no video: LeRobot's torchcodec fallback notice is noise here
+        logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
     if argv and argv[0] == "demo":
         demo_app(args=argv[1:], prog_name="pacer-curate demo")
     elif argv and argv[0] in ("inspect", "report"):
