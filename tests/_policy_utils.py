@@ -46,9 +46,7 @@ def make_tiny_demos(n_episodes: int = 4, length: int = 24, offset: float = 1.5, 
         corrupted.append(bad)
         phases.append(np.linspace(0.0, 1.0, length))
     cat = np.concatenate
-    return TinyDemos(
-        cat(states), cat(actions), cat(clean), cat(episodes), cat(corrupted), cat(phases)
-    )
+    return TinyDemos(cat(states), cat(actions), cat(clean), cat(episodes), cat(corrupted), cat(phases))
 
 
 def write_dataset(
@@ -58,11 +56,13 @@ def write_dataset(
     weight: np.ndarray | None = None,
     target: np.ndarray | None = None,
     curated: bool = True,
+    replace_action: bool = False,
     repo_id: str = "local/tiny",
 ) -> Path:
     """Write `demos` as a LeRobot v3 dataset; with `curated`, add the PACER and ground-truth columns.
 
-    Defaults: weight 0.05 on corrupted frames (1 elsewhere), target = clean action.
+    Defaults: weight 0.05 on corrupted frames (1 elsewhere), target = clean action. `replace_action`
+    mimics `pacer-curate --replace-action`: `action` = target, `pacer.action_raw` = executed action.
     """
     vec = {"dtype": "float32", "shape": (2,), "names": ["x", "y"]}
     scalar = {"dtype": "float32", "shape": (1,), "names": None}
@@ -76,14 +76,18 @@ def write_dataset(
         }
         weight = np.where(demos.corrupted, 0.05, 1.0) if weight is None else weight
         target = demos.clean_action if target is None else target
+    if replace_action:
+        features["pacer.action_raw"] = vec
     dataset = LeRobotDataset.create(repo_id, fps=10, features=features, root=root, use_videos=False)
     for e in np.unique(demos.episode_index):
         for i in np.flatnonzero(demos.episode_index == e):
             frame = {
                 "observation.state": demos.state[i].astype(np.float32),
-                "action": demos.action[i].astype(np.float32),
+                "action": (target if replace_action else demos.action)[i].astype(np.float32),
                 "task": "follow the circle",
             }
+            if replace_action:
+                frame["pacer.action_raw"] = demos.action[i].astype(np.float32)
             if curated:
                 frame |= {
                     "pacer.phase": np.array([demos.phase[i]], dtype=np.float32),
@@ -99,18 +103,18 @@ def write_dataset(
 
 OFFLINE_ENV = {"HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "WANDB_MODE": "offline"}
 
-# Runs several `lerobot-train` command lines through LeRobot's own console-script entry point
-# (`lerobot.scripts.lerobot_train:main`, which discovers the plugin) in ONE fresh interpreter, so the
-# ~20-30 s import of lerobot is paid once instead of once per run.
+# Runs several `lerobot-train` / `lerobot-eval` command lines through LeRobot's own console-script entry
+# points (`lerobot.scripts.lerobot_train:main`, `lerobot.scripts.lerobot_eval:main`, which discover the
+# plugins) in ONE fresh interpreter, so the ~20-30 s import of lerobot is paid once instead of per run.
 _RUNNER = """
-import json, sys
+import importlib, json, sys
 runs_file, results_file = sys.argv[1], sys.argv[2]
-from lerobot.scripts.lerobot_train import main
+scripts = {"lerobot-train": "lerobot.scripts.lerobot_train", "lerobot-eval": "lerobot.scripts.lerobot_eval"}
 results = []
-for argv in json.load(open(runs_file)):
-    sys.argv = ["lerobot-train", *argv]
+for script, *argv in json.load(open(runs_file)):
+    sys.argv = [script, *argv]
     try:
-        main()
+        importlib.import_module(scripts[script]).main()
         results.append({"ok": True, "error": ""})
     except BaseException as exc:  # draccus exits with SystemExit on bad arguments
         results.append({"ok": False, "error": f"{type(exc).__name__}: {exc}"})
@@ -145,8 +149,8 @@ def lerobot_train(*argv: str, timeout: float = 600) -> subprocess.CompletedProce
     )
 
 
-def lerobot_train_many(runs: list[list[str]], workdir: Path, timeout: float = 900) -> list[dict]:
-    """Run each argv of `runs` through lerobot-train's entry point, in order, in one subprocess.
+def lerobot_many(runs: list[list[str]], workdir: Path, timeout: float = 900) -> list[dict]:
+    """Run each `[script, *argv]` of `runs` ("lerobot-train" or "lerobot-eval"), in order, in one subprocess.
 
     Returns one {"ok": bool, "error": str} per run; raises if the subprocess itself failed.
     """
@@ -162,25 +166,24 @@ def lerobot_train_many(runs: list[list[str]], workdir: Path, timeout: float = 90
     )
     results = json.loads(results_file.read_text()) if results_file.exists() else []
     if len(results) != len(runs):
-        raise AssertionError(f"lerobot-train runner crashed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+        raise AssertionError(f"lerobot runner crashed ({proc.returncode}):\n{proc.stderr[-4000:]}")
     return results
 
 
-def pretrained_dir(output_dir: Path) -> Path:
-    return output_dir / "checkpoints" / "last" / "pretrained_model"
+def pretrained_dir(output_dir: Path, checkpoint: str = "last") -> Path:
+    return output_dir / "checkpoints" / checkpoint / "pretrained_model"
 
 
-def trained_params(output_dir: Path) -> dict[str, torch.Tensor]:
-    return load_file(pretrained_dir(output_dir) / "model.safetensors")
+def trained_params(output_dir: Path, checkpoint: str = "last") -> dict[str, torch.Tensor]:
+    return load_file(pretrained_dir(output_dir, checkpoint) / "model.safetensors")
 
 
 def build_in_process(root: Path, policy_type: str, **config_overrides):
     """(policy, preprocessed full-dataset batch, postprocessor) built the way lerobot-train builds them."""
+    import lerobot_policy_pacer  # noqa: F401  (registers the policy types)
     from lerobot.datasets import LeRobotDatasetMetadata, resolve_delta_timestamps
     from lerobot.policies.factory import make_policy, make_policy_config, make_pre_post_processors
     from torch.utils.data import default_collate
-
-    import lerobot_policy_pacer  # noqa: F401  (registers the policy types)
 
     meta = LeRobotDatasetMetadata("local/tiny", root=root)
     cfg = make_policy_config(policy_type, device="cpu", push_to_hub=False, **config_overrides)

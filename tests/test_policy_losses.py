@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 import torch
-from lerobot.utils.constants import ACTION, OBS_STATE
-
 from _policy_utils import build_in_process, fit, make_tiny_demos, write_dataset
+from lerobot.utils.constants import ACTION, OBS_STATE
 
 TYPES = ["pacer", "pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed"]
 
@@ -34,7 +33,10 @@ def _grads(policy, batch) -> torch.Tensor:
 
 
 def _subset(batch: dict, keep: torch.Tensor) -> dict:
-    return {k: v[keep] if isinstance(v, torch.Tensor) and v.shape[:1] == keep.shape else v for k, v in batch.items()}
+    return {
+        k: v[keep] if isinstance(v, torch.Tensor) and v.shape[:1] == keep.shape else v
+        for k, v in batch.items()
+    }
 
 
 def test_zero_weight_frames_have_no_influence_on_the_gradient(tmp_path, demos):
@@ -104,6 +106,15 @@ def test_uncurated_dataset_is_rejected_with_a_pacer_curate_hint(raw_root, policy
         build_in_process(raw_root, policy_type)
 
 
+def test_baselines_refuse_a_replace_action_curation_but_pacer_accepts_it(tmp_path, demos):
+    root = write_dataset(tmp_path / "ds", demos, replace_action=True)
+    for policy_type in ["pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed"]:
+        with pytest.raises(ValueError, match="--replace-action"):
+            build_in_process(root, policy_type)
+    policy, batch, _ = build_in_process(root, "pacer")
+    assert torch.isfinite(policy.forward(batch)[0])
+
+
 def test_baselines_train_on_an_uncurated_dataset(raw_root):
     for policy_type in ["pacer_bc", "pacer_bcrnn", "pacer_ileed"]:
         policy, batch, _ = build_in_process(raw_root, policy_type)
@@ -157,7 +168,7 @@ def test_ileed_expertise_is_one_in_warmup_then_clamped_to_rho_min_and_one(curate
     assert info["warmup"] == 0.0 and "aux" in info
     with torch.no_grad():
         policy.omega.weight.mul_(1e3)
-    rho = policy.expertise(batch[OBS_STATE][:, 0], batch["episode_index"])
+        rho = policy.expertise(batch[OBS_STATE][:, 0], batch["episode_index"])
     assert float(rho.min()) >= 0.05 and float(rho.max()) <= 1.0
     assert float(rho.min()) == pytest.approx(0.05)
 
