@@ -1,0 +1,19 @@
+"""Pre/post-processors of `--policy.type=pacer`: LeRobot's defaults (normalise with the dataset stats)."""
+
+from typing import Any
+
+import torch
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+
+from .configuration_pacer import PacerConfig
+
+
+def make_pacer_pre_post_processors(
+    config: PacerConfig,
+    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """Rename -> batch -> device -> normalise; unnormalise -> cpu (as ACT)."""
+    return make_default_pre_post_processors(config, dataset_stats)

@@ -1,0 +1,19 @@
+"""Pre/post-processors of `--policy.type=pacer_bc`: LeRobot's defaults (normalise with the dataset stats)."""
+
+from typing import Any
+
+import torch
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+
+from .configuration_pacer_bc import PacerBcConfig
+
+
+def make_pacer_bc_pre_post_processors(
+    config: PacerBcConfig,
+    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """Rename -> batch -> device -> normalise; unnormalise -> cpu (as ACT)."""
+    return make_default_pre_post_processors(config, dataset_stats)
