@@ -1,0 +1,308 @@
+"""The Franka wiping experiment of the paper's Table 2: demos -> pacer-curate -> lerobot-train -> rollouts.
+
+Every stage writes its outputs under ``out`` and is skipped when they already exist, so an interrupted run
+resumes where it stopped. Training runs ``lerobot-train`` (Appendix B settings, same data and epochs for
+every method); evaluation runs in-process (:mod:`recipes.franka_wipe.evaluate`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from .demos import DemoConfig, generate_demos, write_dataset
+
+BIN = Path(sys.executable).parent
+
+
+@dataclass(frozen=True)
+class Method:
+    """One row of the results table: a policy type trained on one curation, with extra policy flags."""
+
+    name: str
+    policy_type: str
+    curation: str = "default"
+    policy_args: tuple[str, ...] = ()
+
+    @property
+    def slug(self) -> str:
+        return "".join(c if c.isalnum() else "_" for c in self.name.lower()).strip("_")
+
+
+METHODS = (
+    Method("BC", "pacer_bc"),
+    Method("Weighted-BC", "pacer_wbc"),
+    Method("BC-RNN", "pacer_bcrnn"),
+    Method("ILEED", "pacer_ileed"),
+    Method("PACER", "pacer"),
+)
+ABLATIONS = (
+    Method("PACER, phase = time", "pacer", "time"),
+    Method(
+        "PACER, weights only (raw targets)", "pacer", policy_args=("--policy.use_repaired_targets=false",)
+    ),
+    Method("PACER, repair only (unit weights)", "pacer", policy_args=("--policy.use_weights=false",)),
+    Method("PACER, centred z", "pacer", "centred"),
+)
+CURATIONS = {"default": (), "time": ("--phase-method", "time"), "centred": ("--z-score", "centred")}
+"""pacer-curate options of each curation (all on the same raw demonstrations)."""
+
+MLP_BATCH = 8192  # Table 3, shared by BC / PACER / Weighted-BC / ILEED
+RNN_BATCH, RNN_SEQ, RNN_STRIDE = 64, 32, 16  # Table 3, BC-RNN
+
+
+@dataclass
+class RunConfig:
+    out: Path = Path("outputs/franka_wipe")
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    seeds: tuple[int, ...] = (0, 1, 2)
+    ablation_seeds: tuple[int, ...] = (0, 1, 2)
+    epochs: int = 240
+    n_rollouts: int = 10
+    episode_length: int = 300
+    methods: tuple[Method, ...] = METHODS
+    ablations: tuple[Method, ...] = ABLATIONS
+    curate_seed: int = 0
+    jobs: int = 1
+    """(method, seed) runs trained at the same time (each lerobot-train is mostly single-threaded)."""
+    log: bool = True
+
+    def say(self, message: str) -> None:
+        if self.log:
+            print(f"[franka_wipe {time.strftime('%H:%M:%S')}] {message}", flush=True)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({"HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "WANDB_MODE": "offline"})
+    return env
+
+
+def _run(cmd: list[str], log_path: Path) -> None:
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with log_path.open("w") as log:
+        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=_env(), check=False)
+    if proc.returncode != 0:
+        tail = log_path.read_text().strip().splitlines()[-5:]
+        raise RuntimeError(
+            f"command failed ({proc.returncode}): {' '.join(cmd)}\n  log {log_path}:\n" + "\n".join(tail)
+        )
+
+
+def read_columns(root: Path, names: list[str]) -> dict[str, np.ndarray]:
+    """Columns of a LeRobot v3.0 dataset's parquet files, in index order ((1,)-shaped features flattened)."""
+    files = sorted((root / "data").rglob("*.parquet"))
+    if not files:
+        raise FileNotFoundError(f"no parquet files under {root / 'data'}: is {root} a LeRobot v3.0 dataset?")
+    tables = [pq.read_table(f, columns=names + ["index"]) for f in files]
+    out: dict[str, list] = {n: [] for n in names + ["index"]}
+    for t in tables:
+        for n in out:
+            out[n].extend(t.column(n).to_pylist())
+    order = np.argsort(np.asarray(out["index"]))
+    result = {}
+    for n in names:
+        arr = np.asarray(out[n], dtype=np.float64)
+        arr = arr.reshape(len(arr), -1)
+        result[n] = (arr[:, 0] if arr.shape[1] == 1 else arr)[order]
+    return result
+
+
+def train_steps(method: Method, episode_lengths: list[int], epochs: int) -> tuple[int, int]:
+    """(batch size, steps) of ``epochs`` passes over the data at the Table 3 batch size."""
+    if method.policy_type == "pacer_bcrnn":
+        windows = sum(max(1, (t - RNN_SEQ) // RNN_STRIDE + 1) for t in episode_lengths)
+        return RNN_BATCH, epochs * math.ceil(windows / RNN_BATCH)
+    return MLP_BATCH, epochs * math.ceil(sum(episode_lengths) / MLP_BATCH)
+
+
+def train_command(method: Method, data: Path, out: Path, seed: int, batch: int, steps: int) -> list[str]:
+    cmd = [
+        str(BIN / "lerobot-train"),
+        f"--dataset.repo_id=local/{data.name}",
+        f"--dataset.root={data}",
+        f"--policy.type={method.policy_type}",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        f"--batch_size={batch}",
+        f"--steps={steps}",
+        f"--save_freq={steps}",
+        f"--log_freq={max(steps // 4, 1)}",
+        "--env_eval_freq=0",
+        "--num_workers=0",
+        f"--seed={seed}",
+        f"--output_dir={out}",
+        "--wandb.enable=false",
+    ]
+    if method.policy_type == "pacer_ileed":  # Appendix B: warm-up 80 of 240 epochs
+        cmd.append(f"--policy.warmup_steps={max(1, round(steps * 80 / 240))}")
+    return cmd + list(method.policy_args)
+
+
+def prepare_data(cfg: RunConfig, curations: set[str]) -> dict:
+    """Raw demonstrations and their curations; returns facts about them (frames, lengths, detection)."""
+    data = cfg.out / "data"
+    raw = data / "raw"
+    if not (raw / "meta" / "info.json").exists():
+        shutil.rmtree(raw, ignore_errors=True)
+        cfg.say(f"generating {cfg.demos.n_demos} demonstrations -> {raw}")
+        demos = generate_demos(cfg.demos)
+        write_dataset(demos, raw)
+    facts: dict = {"commands": {}}
+    for key in sorted(curations):
+        dst = data / f"curated_{key}"
+        cmd = [str(BIN / "pacer-curate"), str(raw), str(dst), "--quiet", "--seed", str(cfg.curate_seed)]
+        cmd += list(CURATIONS[key])
+        facts["commands"][key] = " ".join(["pacer-curate", "RAW", f"OUT/curated_{key}", *cmd[4:]])
+        if not (dst / "meta" / "info.json").exists():
+            shutil.rmtree(dst, ignore_errors=True)
+            cfg.say(f"curating ({key}) -> {dst}")
+            t0 = time.time()
+            _run(cmd, data / f"curate_{key}.log")
+            (data / f"curate_{key}.seconds").write_text(f"{time.time() - t0:.1f}")
+    return facts
+
+
+def curation_quality(cfg: RunConfig, key: str) -> dict:
+    """Detection metrics of w < 0.5 vs the ground truth, and Kendall tau of phase vs time per demo."""
+    from scipy.stats import kendalltau
+
+    from pacer_curate.metrics import detection_metrics
+
+    root = cfg.out / "data" / f"curated_{key}"
+    names = ["pacer.weight", "pacer.phase", "pacer.action", "action", "ground_truth.corrupted"]
+    cols = read_columns(root, names + ["episode_index", "frame_index"])
+    bad = cols["ground_truth.corrupted"] > 0.5
+    det = detection_metrics(cols["pacer.weight"], bad)
+    # The generator is deterministic: regenerate the demos for the operator's unperturbed commands.
+    clean = generate_demos(cfg.demos).clean_action.astype(np.float64)
+    if clean.shape == cols["action"].shape:
+        raw_err = np.linalg.norm(cols["action"] - clean, axis=1)
+        tgt_err = np.linalg.norm(cols["pacer.action"] - clean, axis=1)
+        det["label_error"] = {
+            "raw_perturbed": float(raw_err[bad].mean()),
+            "target_perturbed": float(tgt_err[bad].mean()),
+            "raw_clean": float(raw_err[~bad].mean()),
+            "target_clean": float(tgt_err[~bad].mean()),
+        }
+    taus = []
+    for ep in np.unique(cols["episode_index"]):
+        rows = cols["episode_index"] == ep
+        taus.append(float(kendalltau(cols["frame_index"][rows], cols["pacer.phase"][rows])[0]))
+    seconds = cfg.out / "data" / f"curate_{key}.seconds"
+    return {**det, "kendall_tau": taus, "curate_s": float(seconds.read_text()) if seconds.exists() else None}
+
+
+def episode_lengths(root: Path) -> list[int]:
+    ep = read_columns(root, ["episode_index"])["episode_index"].astype(int)
+    return np.bincount(ep).tolist()
+
+
+def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
+    """Train one (method, seed) with lerobot-train (skipped if done) and roll it out (skipped if done)."""
+    data = cfg.out / "data" / f"curated_{method.curation}"
+    run = cfg.out / "train" / method.slug / f"seed{seed}"
+    result_path = cfg.out / "eval" / method.slug / f"seed{seed}.json"
+    batch, steps = train_steps(method, episode_lengths(data), cfg.epochs)
+    cmd = train_command(method, data, run, seed, batch, steps)
+    pretrained = run / "checkpoints" / "last" / "pretrained_model"
+    _wait_for_other_run(run, pretrained)
+    if not (pretrained / "model.safetensors").exists():
+        shutil.rmtree(run, ignore_errors=True)
+        cfg.say(f"training {method.name} seed {seed} ({steps} steps, batch {batch})")
+        t0 = time.time()
+        run.parent.mkdir(parents=True, exist_ok=True)  # lerobot-train creates `run` itself
+        _lock(run).write_text(str(os.getpid()))
+        _run(cmd, cfg.out / "logs" / f"train_{method.slug}_seed{seed}.log")
+        (run / "train.seconds").write_text(f"{time.time() - t0:.1f}")
+        _lock(run).unlink(missing_ok=True)
+    if not result_path.exists():
+        cfg.say(f"evaluating {method.name} seed {seed} ({cfg.n_rollouts} rollouts)")
+        t0 = time.time()
+        # In a subprocess: in-process torch rollouts in several worker threads were seen to hang.
+        tmp = result_path.with_suffix(".rollouts.json")
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        eval_cmd = [sys.executable, "-m", "recipes.franka_wipe.evaluate", str(pretrained)]
+        eval_cmd += [str(cfg.n_rollouts), str(cfg.episode_length), str(tmp)]
+        _run(eval_cmd, cfg.out / "logs" / f"eval_{method.slug}_seed{seed}.log")
+        res = json.loads(tmp.read_text())
+        tmp.unlink()
+        res.update(
+            method=method.name,
+            seed=seed,
+            steps=steps,
+            batch=batch,
+            command=" ".join(cmd),
+            train_s=float((run / "train.seconds").read_text()) if (run / "train.seconds").exists() else None,
+            eval_s=time.time() - t0,
+        )
+        result_path.parent.mkdir(parents=True, exist_ok=True)
+        result_path.write_text(json.dumps(res))
+    return json.loads(result_path.read_text())
+
+
+def _lock(run: Path) -> Path:
+    return run.parent / f"{run.name}.RUNNING.pid"
+
+
+def _wait_for_other_run(run: Path, pretrained: Path) -> None:
+    """If another process is training this run (its lock names a live process), wait for it."""
+    lock = _lock(run)
+    while lock.exists() and not (pretrained / "model.safetensors").exists():
+        try:
+            os.kill(int(lock.read_text()), 0)
+        except (OSError, ValueError):
+            return  # stale lock: train here
+        time.sleep(10)
+
+
+def summarise(results: list[dict]) -> dict:
+    """Per-seed means over rollouts, then mean, std and 95% CI (1.96 std / sqrt(n), as the paper) of them."""
+    out: dict = {"n_seeds": len(results)}
+    for key in ("rmse", "max_dev", "progress", "is_success"):
+        per_seed = np.array([np.mean([float(r[key]) for r in res["rollouts"]]) for res in results])
+        std = float(per_seed.std(ddof=1)) if len(per_seed) > 1 else float("nan")
+        out[key] = {
+            "mean": float(per_seed.mean()),
+            "std": std,
+            "ci95": 1.96 * std / math.sqrt(len(per_seed)) if len(per_seed) > 1 else float("nan"),
+            "per_seed": per_seed.tolist(),
+        }
+    return out
+
+
+def run(cfg: RunConfig) -> dict:
+    """The whole experiment; returns everything the report needs."""
+    t_start = time.time()
+    rows = list(cfg.methods) + list(cfg.ablations)
+    facts = prepare_data(cfg, {m.curation for m in rows})
+    quality = {key: curation_quality(cfg, key) for key in sorted({m.curation for m in rows})}
+    results: dict[str, list[dict]] = {}
+    order = [(m, s) for s in cfg.seeds for m in cfg.methods]
+    order += [(m, s) for s in cfg.ablation_seeds for m in cfg.ablations]
+    order.sort(key=lambda ms: ms[1])  # every row's seed 0 first: a cut-short run still covers every row
+    with ThreadPoolExecutor(max_workers=max(1, cfg.jobs)) as pool:
+        done = list(pool.map(lambda ms: train_and_eval(cfg, *ms), order))
+    for (method, _seed), res in zip(order, done, strict=True):
+        results.setdefault(method.name, []).append(res)
+    return {
+        "rows": [m.name for m in rows],
+        "methods": [m.name for m in cfg.methods],
+        "ablations": [m.name for m in cfg.ablations],
+        "summary": {name: summarise(res) for name, res in results.items()},
+        "results": results,
+        "quality": quality,
+        "curate_commands": facts["commands"],
+        "wall_s": time.time() - t_start,
+    }

@@ -1,0 +1,305 @@
+"""The Hopper-v4 experiment of the paper (Sec. 4, Table 1), end to end.
+
+Stages (each cached under --work, so an interrupted run resumes where it stopped):
+  1. demos:    imperfect expert rollouts as a LeRobot dataset (`demos.py`)
+  2. curate:   `pacer-curate DEMOS CURATED` (adds pacer.phase / pacer.weight / pacer.action)
+  3. train:    `lerobot-train --policy.type=<method>` for every method x seed, same data and budget
+  4. evaluate: episodic return in the clean and perturbed settings of the `pacer_hopper` env plugin
+  5. report:   table + claim check + detection quality -> docs/results/hopper.md and a PNG figure
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .expert import EXPERT_DIR, expert_record
+
+METHODS = ("pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed", "pacer")
+SETTINGS = ("clean", "perturbed")
+REPO_ID = "pacer/hopper_demos"
+EVAL_SEED_BASE = 100_000  # evaluation episodes never reuse a demo's reset seed
+BIN = Path(sys.executable).parent
+
+
+@dataclass
+class Plan:
+    """Sizes of one run of the experiment; the defaults are the full protocol."""
+
+    n_demos: int = 10
+    episode_length: int = 1000
+    demo_seed: int = 0
+    methods: tuple[str, ...] = METHODS
+    seeds: tuple[int, ...] = (0, 1, 2)
+    episodes: int = 10
+    epochs: float = 240.0
+    batch_size: int = 256
+    steps: int | None = None  # overrides epochs: the same number of optimiser steps for every method
+    expert: bool = True  # False: random actions stand in for the expert (smoke runs only)
+    eval_backend: str = "inprocess"  # or "lerobot-eval"
+    train_backend: str = (
+        "lerobot-train"  # or "inprocess": lerobot-train's own `train()`, one process for all runs
+    )
+    extra_train_args: dict[str, list[str]] = field(default_factory=dict)
+    curate_args: tuple[str, ...] = ()  # extra `pacer-curate` options (default: the paper's settings)
+
+    rnn_batch_size: int = 64  # BC-RNN: batch of windows (Table 3)
+    rnn_stride: int = 16  # BC-RNN: windows per epoch = frames / stride (Table 3: sequence 32, stride 16)
+
+    def batch(self, method: str) -> int:
+        return self.rnn_batch_size if method == "pacer_bcrnn" else self.batch_size
+
+    def train_steps(self, method: str, n_frames: int) -> int:
+        """Optimiser steps for `epochs` passes over the data (Appendix B: 240 epochs).
+
+        An epoch is `n_frames` samples for the per-frame methods and `n_frames / rnn_stride` windows for
+        BC-RNN (the paper's stride-16 windows). `steps` overrides this with one number for every method.
+        """
+        if self.steps is not None:
+            return self.steps
+        samples = n_frames / self.rnn_stride if method == "pacer_bcrnn" else n_frames
+        return max(1, math.ceil(self.epochs * samples / self.batch(method)))
+
+
+def smoke_plan() -> Plan:
+    """Tiny sizes for CI: 2 short demos, 2 train steps, 1 seed x 1 short episode per setting."""
+    return Plan(
+        n_demos=2,
+        episode_length=40,
+        seeds=(0,),
+        episodes=1,
+        steps=2,
+        batch_size=16,
+        expert=(EXPERT_DIR / "expert.zip").exists(),
+    )
+
+
+class Runner:
+    """Runs the stages of one `Plan` in `work`, logging every command and stage wall time."""
+
+    def __init__(self, plan: Plan, work: Path, *, verbose: bool = True) -> None:
+        self.plan = plan
+        self.work = Path(work)
+        self.verbose = verbose
+        self.commands: list[str] = []
+        self.timings: dict[str, float] = {}
+        self.env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1", "WANDB_MODE": "offline"}
+
+    # -- helpers ---------------------------------------------------------------------------------------
+    def log(self, msg: str) -> None:
+        if self.verbose:
+            print(f"[hopper] {msg}", flush=True)
+
+    def run(self, cmd: list[str], log_file: Path) -> None:
+        """Run a subprocess, keep its output in `log_file`, fail with the log's tail."""
+        self.commands.append(shlex.join(cmd))
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        with log_file.open("w") as fh:
+            proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env, check=False)
+        if proc.returncode != 0:
+            tail = log_file.read_text()[-3000:]
+            raise RuntimeError(
+                f"command failed ({proc.returncode}): {shlex.join(cmd)}\n--- {log_file} ---\n{tail}"
+            )
+
+    def timed(self, name: str, fn, *args):
+        t0 = time.time()
+        out = fn(*args)
+        self.timings[name] = self.timings.get(name, 0.0) + time.time() - t0
+        return out
+
+    @property
+    def demos_dir(self) -> Path:
+        return self.work / "demos"
+
+    @property
+    def curated_dir(self) -> Path:
+        return self.work / "curated"
+
+    def run_dir(self, method: str, seed: int) -> Path:
+        return self.work / "train" / f"{method}_seed{seed}"
+
+    def checkpoint(self, method: str, seed: int) -> Path:
+        return self.run_dir(method, seed) / "checkpoints" / "last" / "pretrained_model"
+
+    # -- stages ----------------------------------------------------------------------------------------
+    def demos(self) -> dict:
+        summary_file = self.work / "demos.json"
+        if summary_file.exists() and (self.demos_dir / "meta" / "info.json").exists():
+            return json.loads(summary_file.read_text())
+        from .demos import make_demos, summarise
+
+        shutil.rmtree(self.demos_dir, ignore_errors=True)
+        p = self.plan
+        self.log(f"demos: {p.n_demos} rollouts ({'expert' if p.expert else 'random actions'})")
+        demos = make_demos(
+            self.demos_dir, p.n_demos, p.demo_seed, EXPERT_DIR if p.expert else None, p.episode_length
+        )
+        summary = summarise(demos)
+        self.commands.append(
+            f"python -m recipes.hopper.demos {self.demos_dir} --n-demos {p.n_demos} --seed {p.demo_seed} "
+            f"--episode-length {p.episode_length}" + ("" if p.expert else " --random-expert")
+        )
+        summary_file.write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+    def curate(self) -> dict:
+        record = self.curated_dir / "meta" / "pacer" / "curation.json"
+        if not record.exists():
+            exe = BIN / "pacer-curate"
+            if not exe.exists():
+                raise RuntimeError(f"{exe} not found: install the project with `make install`")
+            shutil.rmtree(self.curated_dir, ignore_errors=True)
+            self.log("curate: pacer-curate")
+            cmd = [str(exe), str(self.demos_dir), str(self.curated_dir), "--quiet", *self.plan.curate_args]
+            self.run(cmd, self.work / "logs/curate.log")
+        return self.detection()
+
+    def detection(self) -> dict:
+        """PACER's trust against the ground-truth perturbation mask (AUROC, precision/recall at w < 0.5)."""
+        import pyarrow.parquet as pq
+
+        from pacer_curate.metrics import detection_metrics
+
+        files = sorted((self.curated_dir / "data").rglob("*.parquet"))
+        table = pq.read_table(files[0]).to_pandas() if len(files) == 1 else None
+        if table is None:
+            import pandas as pd
+
+            table = pd.concat([pq.read_table(f).to_pandas() for f in files])
+        weight = np.array([np.asarray(v).reshape(-1)[0] for v in table["pacer.weight"]], dtype=np.float64)
+        truth = np.array([np.asarray(v).reshape(-1)[0] for v in table["ground_truth.corrupted"]]) > 0.5
+        metrics = detection_metrics(weight, truth, threshold=0.5)
+        return {k: float(v) for k, v in metrics.items()}
+
+    def train(self, n_frames: int) -> dict:
+        p = self.plan
+        budget = {m: {"steps": p.train_steps(m, n_frames), "batch_size": p.batch(m)} for m in p.methods}
+        for method in p.methods:
+            steps, batch = budget[method]["steps"], budget[method]["batch_size"]
+            for seed in p.seeds:
+                if self.checkpoint(method, seed).exists():
+                    continue
+                out = self.run_dir(method, seed)
+                shutil.rmtree(out, ignore_errors=True)
+                self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch})")
+                args = [
+                    f"--dataset.repo_id={REPO_ID}_pacer",
+                    f"--dataset.root={self.curated_dir}",
+                    f"--policy.type={method}",
+                    "--policy.device=cpu",
+                    "--policy.push_to_hub=false",
+                    f"--batch_size={batch}",
+                    f"--steps={steps}",
+                    f"--save_freq={steps}",
+                    f"--log_freq={max(1, steps // 10)}",
+                    "--num_workers=0",
+                    f"--seed={seed}",
+                    "--wandb.enable=false",
+                    f"--output_dir={out}",
+                    *(
+                        ["--policy.warmup_steps=" + str(max(1, steps // 3))]
+                        if method == "pacer_ileed"
+                        else []
+                    ),
+                    *p.extra_train_args.get(method, []),
+                ]
+                if p.train_backend == "inprocess":
+                    self.commands.append(shlex.join(["lerobot-train", *args]))
+                    self.timed(f"train {method}", train_inprocess, args)
+                else:
+                    log = self.work / "logs" / f"train_{method}_seed{seed}.log"
+                    self.timed(f"train {method}", self.run, [str(BIN / "lerobot-train"), *args], log)
+        return budget
+
+    def evaluate(self) -> dict:
+        """Per-episode returns, keyed [method][setting][seed]."""
+        from .evaluate import evaluate_inprocess, lerobot_eval_command, read_lerobot_eval
+
+        p = self.plan
+        results: dict = {}
+        for method in p.methods:
+            for setting in SETTINGS:
+                for seed in p.seeds:
+                    out = self.work / "eval" / f"{method}_seed{seed}_{setting}.json"
+                    if not out.exists():
+                        start = EVAL_SEED_BASE + 1000 * seed
+                        ckpt = self.checkpoint(method, seed)
+                        self.log(f"eval: {method} seed {seed} {setting}")
+                        if p.eval_backend == "lerobot-eval":
+                            eval_dir = self.work / "eval" / f"{method}_seed{seed}_{setting}"
+                            cmd = lerobot_eval_command(
+                                ckpt, setting, p.episodes, start, p.episode_length, eval_dir
+                            )
+                            self.timed("evaluate", self.run, cmd, self.work / "logs" / f"{eval_dir.name}.log")
+                            rets = read_lerobot_eval(eval_dir)
+                        else:
+                            rets = self.timed(
+                                "evaluate",
+                                evaluate_inprocess,
+                                ckpt,
+                                setting,
+                                p.episodes,
+                                start,
+                                p.episode_length,
+                            )
+                        out.parent.mkdir(parents=True, exist_ok=True)
+                        out.write_text(json.dumps({"returns": rets, "start_seed": start}) + "\n")
+                    rets = json.loads(out.read_text())["returns"]
+                    results.setdefault(method, {}).setdefault(setting, {})[seed] = rets
+        return results
+
+    def run_all(self) -> dict:
+        t0 = time.time()
+        self.work.mkdir(parents=True, exist_ok=True)
+        demos = self.timed("demos", self.demos)
+        detection = self.timed("curate", self.curate)
+        budget = self.train(demos["n_frames"])
+        returns = self.evaluate()
+        self.timings["total"] = time.time() - t0
+        return {
+            "plan": asdict(self.plan),
+            "demos": demos,
+            "detection": detection,
+            "budget": budget,
+            "returns": returns,
+            "timings": self.timings,
+            "commands": self.commands,
+            "machine": machine(),
+            "expert": expert_record() if self.plan.expert else None,
+        }
+
+
+def train_inprocess(args: list[str]) -> None:
+    """What `lerobot-train ARGS` runs (`lerobot.scripts.lerobot_train.train`), without a new process."""
+    import draccus
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.scripts.lerobot_train import train
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    train(draccus.parse(config_class=TrainPipelineConfig, args=args))
+
+
+def machine() -> str:
+    cores = os.cpu_count()
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {cores} cores (shared), no GPU, Python {platform.python_version()}"
