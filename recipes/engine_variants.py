@@ -30,12 +30,17 @@ def frames_since_slip(demos) -> np.ndarray:
     big = 10**9
     index = np.arange(len(demos.corrupted))
     episode = np.cumsum(np.r_[0, demos.episode_index[1:] != demos.episode_index[:-1]])
-    last = np.maximum.accumulate(np.where(demos.corrupted, episode * big + index, episode * big - 1)) - episode * big
+    last = (
+        np.maximum.accumulate(np.where(demos.corrupted, episode * big + index, episode * big - 1))
+        - episode * big
+    )
     return np.where(last < 0, big, index - last)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("docs/results/engine_variants.md"))
     args = parser.parse_args()
@@ -65,7 +70,9 @@ def main() -> None:
                 m = detection_metrics(res.weight, demos.corrupted)
                 clean, far = ~demos.corrupted, frames_since_slip(demos) > 40
                 low = res.weight < 0.5
-                rows.append([m["auroc"], m["precision"], m["recall"], low[clean].mean(), low[clean & far].mean()])
+                rows.append(
+                    [m["auroc"], m["precision"], m["recall"], low[clean].mean(), low[clean & far].mean()]
+                )
             mean = np.mean(rows, axis=0)
             line = f"| {dim} | {z_score} | {residual} | " + " | ".join(f"{v:.3f}" for v in mean) + " |"
             print(line, flush=True)
@@ -78,7 +85,8 @@ def main() -> None:
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items())
     lines += [
         "",
-        f"Engine time on {len(big.state)} frames (100 demos, d = 14, default config): {total:.1f} s ({stages}).",
+        f"Engine time on {len(big.state)} frames (100 demos, d = 14, default config): "
+        f"{total:.1f} s ({stages}).",
         "",
         f"Wall time of this benchmark: {time.time() - started:.0f} s.",
     ]
