@@ -21,8 +21,8 @@ def planted(request):
 
 def test_planted_frames_get_low_trust_and_clean_frames_keep_it(planted):
     demos, res = planted
-    # the first frames of a slip are judged on a state that is still on the path: use the segment's core
     assert np.median(res.weight[demos.corrupted]) < 0.2
+    assert np.mean(res.weight[demos.corrupted] < 0.2) >= 0.7  # measured 0.73-0.92 over the three settings
     assert np.median(res.weight[~demos.corrupted]) > 0.5
     assert detection_metrics(res.weight, demos.corrupted)["auroc"] > 0.85
 
