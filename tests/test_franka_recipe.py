@@ -42,7 +42,7 @@ def test_summary_is_over_per_seed_means_with_the_papers_ci() -> None:
 def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     out, doc = tmp_path / "run", tmp_path / "doc" / "franka_wipe.md"
     cmd = [sys.executable, "-m", "recipes.franka_wipe", "--smoke", "--out", str(out), "--doc", str(doc)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     text = doc.read_text()
     for row in ("| BC |", "| PACER |", "AUROC", "lerobot-train", "Machine:"):

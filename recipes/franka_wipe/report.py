@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -60,9 +61,10 @@ def claim_check(summary: dict, methods: list[str]) -> list[str]:
     p = summary["PACER"]
     rmse_red = 1 - p["rmse"]["mean"] / summary[best]["rmse"]["mean"]
     max_ratio = summary[best_max]["max_dev"]["mean"] / p["max_dev"]["mean"]
+    change = f"{100 * abs(rmse_red):.0f}% {'lower' if rmse_red >= 0 else 'higher'}"
     return [
         f"- Best baseline by RMSE: **{best}** ({summary[best]['rmse']['mean']:.4f} m). PACER: "
-        f"{p['rmse']['mean']:.4f} m, i.e. a **{100 * rmse_red:+.0f}%** RMSE reduction (paper: 45%, "
+        f"{p['rmse']['mean']:.4f} m, i.e. **{change}** RMSE than the best baseline (paper: 45% lower, "
         "Weighted-BC 0.1492 -> PACER 0.0818).",
         f"- Best baseline by MaxDev: **{best_max}** ({summary[best_max]['max_dev']['mean']:.4f} m). PACER: "
         f"{p['max_dev']['mean']:.4f} m, a factor **{max_ratio:.2f}** (paper: 2.07, 0.2804 -> 0.1356).",
@@ -155,8 +157,17 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         if name in result["results"]:
             r = result["results"][name][0]
             t = r.get("train_s")
-            lines.append(f"- {name} ({r['steps']} steps, {t:.0f} s):" if t else f"- {name}:")
-            lines.append(f"  `{r['command']}`")
+            took = f", {t:.0f} s" if t else ""
+            lines.append(f"- {name} ({r['steps']} steps, batch {r['batch']}{took}):")
+            lines.append(f"  `{r['command'].replace(str(Path(sys.executable).parent) + '/', '')}`")
+    recorded = [r["train_s"] for res in result["results"].values() for r in res if r.get("train_s")]
+    n_runs = sum(len(res) for res in result["results"].values())
+    lines += [
+        "",
+        f"{n_runs} trained models; the {len(recorded)} with a recorded training time took "
+        f"{sum(recorded) / 60:.0f} min of lerobot-train in total (several trainings ran at once on the "
+        "2 shared cores, so each took longer than it would alone).",
+    ]
     lines += [
         "",
         "## Figures",
