@@ -57,6 +57,7 @@ OPTION_FIELDS = {
     "kappa": "kappa",
     "tangent": "tangent",
     "no_support": "no_support_bins",
+    "leave_one_out": "leave_one_out",
     "seed": "seed",
     "phase.method": "phase_method",
     "phase.normalise": "phase_normalise",
@@ -513,6 +514,15 @@ def curate_command(
             "unchanged) or widen (use the nearest bins other demos reach).",
         ),
     ] = _C.no_support,
+    leave_one_out: Annotated[
+        bool,
+        typer.Option(
+            "--leave-one-out/--no-leave-one-out",
+            rich_help_panel=_ENGINE,
+            help="Judge each frame against the other demos only (I_b^(-i), Sec. 3.4). "
+            "--no-leave-one-out is the ablation where a demo votes for itself.",
+        ),
+    ] = _C.leave_one_out,
     seed: Annotated[
         int,
         typer.Option(

@@ -76,6 +76,9 @@ class PacerConfig:
     no_support: NoSupport = "keep"
     """(not in the paper) frames of a bin that no other demo reaches: ``keep`` (w = 1, label unchanged, no
     evidence either way) or ``widen`` (use the nearest bins that other demos do reach)."""
+    leave_one_out: bool = True
+    """(ablation switch) False: every frame is judged against the statistics of *all* demos of its bin,
+    its own included (the demo votes for itself); the paper's method is True."""
     seed: int = 0
     """Seed of every random choice (the phase scorer's init and pair sampling)."""
 

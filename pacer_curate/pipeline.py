@@ -16,7 +16,7 @@ from pacer_curate.config import PacerConfig
 from pacer_curate.phase import estimate_phase, phase_rate
 from pacer_curate.repair import ema_smooth, pseudo_labels
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
-from pacer_curate.trust import LooStats, loo_statistics, robust_z, tukey_weight
+from pacer_curate.trust import LooStats, loo_statistics, pooled_statistics, robust_z, tukey_weight
 
 DOWNWEIGHT_WARNING = 0.3
 """Warn when more than this fraction of a group's frames get w < 0.5."""
@@ -127,7 +127,10 @@ def _curate_group(
     ribbon = compute_ribbon(state, work, state_speed(state, episode), bin_index, episode, cfg.bins)
     t2 = time.perf_counter()
 
-    stats = loo_statistics(work, bin_index, episode, cfg.bins)
+    if cfg.leave_one_out:
+        stats = loo_statistics(work, bin_index, episode, cfg.bins)
+    else:
+        stats = pooled_statistics(work, bin_index, cfg.bins)
     if cfg.no_support == "widen":
         _widen_support(work, bin_index, episode, stats)
     supported = stats.support > 0

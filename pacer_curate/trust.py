@@ -99,6 +99,27 @@ def loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarra
     return stats
 
 
+def pooled_statistics(action: np.ndarray, bin_index: np.ndarray, bins: int) -> LooStats:
+    """The ablation without leave-one-out: per-bin statistics over all frames, own demo included."""
+    n, d = action.shape
+    stats = LooStats(
+        np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64)
+    )
+    order = np.argsort(bin_index, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(bin_index, minlength=bins))]
+    for b in range(bins):
+        rows = order[bounds[b] : bounds[b + 1]]
+        if rows.size == 0:
+            continue
+        anchor = np.median(action[rows], axis=0)
+        r = np.linalg.norm(action[rows] - anchor, axis=1)
+        stats.anchor[rows] = anchor
+        stats.median_residual[rows] = np.median(r)
+        stats.mad[rows] = MAD_SCALE * np.median(np.abs(r - np.median(r)))
+        stats.support[rows] = rows.size  # every frame of the bin votes (>= 1)
+    return stats
+
+
 def robust_z(
     residual: np.ndarray, median_residual: np.ndarray, mad: np.ndarray, eps: float, variant: ZScore
 ) -> np.ndarray:

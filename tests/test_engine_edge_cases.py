@@ -102,3 +102,17 @@ def test_invalid_hyperparameters_are_rejected():
         PacerConfig(w_min=2.0)
     with pytest.raises(ValueError, match="z_score must be one of"):
         PacerConfig(z_score="robust")
+
+
+def test_without_leave_one_out_a_demo_votes_for_itself_and_hides_its_own_slip():
+    """The ablation switch: with two demos, a slip in one is half of the pooled consensus at its phase."""
+    rng = np.random.default_rng(0)
+    episode = np.repeat([0, 1], 60)
+    state = np.tile(np.linspace(0, 1, 60), 2)[:, None]
+    action = 1.0 + 0.01 * rng.normal(size=(120, 1))
+    action[20:40] += 0.5  # demo 0 slips over a third of its length
+    cfg = dict(bins=6, z_score="centred", phase=PhaseConfig(method="time"))
+    loo = curate(state, action, episode, PacerConfig(**cfg))
+    pooled = curate(state, action, episode, PacerConfig(leave_one_out=False, **cfg))
+    assert loo.weight[20:40].max() < 0.1 and pooled.weight[20:40].mean() > 0.9
+    _finite(pooled)
