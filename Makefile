@@ -13,7 +13,7 @@ export WANDB_MODE := offline
 install: $(STAMP)
 
 $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
-	@PYTHON312=$$(command -v python3.12 || echo "$$(pyenv prefix 3.12.1 2>/dev/null)/bin/python"); \
+	@PYTHON312=$$(command -v python3.12 || ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.12*/bin/python 2>/dev/null | tail -n 1); \
 	  test -x "$$PYTHON312" || { echo "error: Python 3.12 not found (install it, or pyenv install 3.12.1)"; exit 1; }; \
 	  test -x $(PY) || "$$PYTHON312" -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade uv
