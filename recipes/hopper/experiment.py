@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import shlex
 import shutil
 import subprocess
@@ -23,6 +22,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from recipes.machine import describe_machine
 
 from .expert import EXPERT_DIR, expert_record
 
@@ -276,7 +277,7 @@ class Runner:
             "returns": returns,
             "timings": self.timings,
             "commands": self.commands,
-            "machine": machine(),
+            "machine": describe_machine(),
             "expert": expert_record() if self.plan.expert else None,
         }
 
@@ -290,16 +291,3 @@ def train_inprocess(args: list[str]) -> None:
 
     register_third_party_plugins()
     train(draccus.parse(config_class=TrainPipelineConfig, args=args))
-
-
-def machine() -> str:
-    cores = os.cpu_count()
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {cores} cores (shared), no GPU, Python {platform.python_version()}"
