@@ -54,8 +54,14 @@ ABLATIONS = (
     ),
     Method("PACER, repair only (unit weights)", "pacer", policy_args=("--policy.use_weights=false",)),
     Method("PACER, centred z", "pacer", "centred"),
+    Method("PACER, without leave-one-out", "pacer", "no_loo"),
 )
-CURATIONS = {"default": (), "time": ("--phase-method", "time"), "centred": ("--z-score", "centred")}
+CURATIONS = {
+    "default": (),
+    "time": ("--phase-method", "time"),
+    "centred": ("--z-score", "centred"),
+    "no_loo": ("--no-leave-one-out",),
+}
 """pacer-curate options of each curation (all on the same raw demonstrations)."""
 
 MLP_BATCH = 8192  # Table 3, shared by BC / PACER / Weighted-BC / ILEED

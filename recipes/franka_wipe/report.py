@@ -101,12 +101,11 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         "",
         *_table(result["ablations"], summary),
         "",
-        "- *phase = time*: `pacer-curate --phase-method time`; *centred z*: `--z-score centred`.",
+        "- *phase = time*: `pacer-curate --phase-method time`; *centred z*: `--z-score centred`; "
+        "*without leave-one-out*: `--no-leave-one-out` (each demo votes in its own consensus).",
         "- *weights only*: `--policy.type=pacer --policy.use_repaired_targets=false` (w * Huber on the raw "
         "action); *repair only*: `--policy.use_weights=false` (unit weights on the repaired targets). Both "
         "on the default curation: the same targets/weights the full method uses, one part switched off.",
-        "- *without leave-one-out*: not run: the engine (`PacerConfig`) has no switch to include a demo in "
-        "its own consensus.",
         "",
         "## PACER's detection of the perturbed frames",
         "",
