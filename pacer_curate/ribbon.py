@@ -7,6 +7,7 @@ versions used for trust live in :mod:`pacer_curate.trust`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,15 @@ MAD_SCALE = 1.4826
 def assign_bins(phase: np.ndarray, bins: int) -> np.ndarray:
     """Bin index floor(tau * B), with tau = 1 in the last bin (I_b of Sec. 3.3)."""
     return np.minimum((np.asarray(phase) * bins).astype(np.int64), bins - 1)
+
+
+def bin_rows(bin_index: np.ndarray, bins: int) -> Iterator[tuple[int, np.ndarray]]:
+    """(b, frame indices of I_b) for every non-empty bin: the one loop over bins that all statistics share."""
+    count = np.bincount(bin_index, minlength=bins)
+    order = np.argsort(bin_index, kind="stable")
+    bounds = np.r_[0, np.cumsum(count)]
+    for b in np.flatnonzero(count):
+        yield int(b), order[bounds[b] : bounds[b + 1]]
 
 
 def state_speed(state: np.ndarray, episode: np.ndarray) -> np.ndarray:
@@ -99,10 +109,7 @@ def compute_ribbon(
     beta_a, beta_s, mad = (np.full(bins, np.nan) for _ in range(3))
     count = np.bincount(bin_index, minlength=bins)
     n_demos = np.zeros(bins, dtype=np.int64)
-    order = np.argsort(bin_index, kind="stable")
-    bounds = np.r_[0, np.cumsum(count)]
-    for b in np.flatnonzero(count):  # a loop over bins; each bin's statistics are vectorised
-        rows = order[bounds[b] : bounds[b + 1]]
+    for b, rows in bin_rows(bin_index, bins):  # a loop over bins; each bin's statistics are vectorised
         a = action[rows]
         alpha_a[b] = np.median(a, axis=0)
         alpha_s[b] = np.median(state[rows], axis=0)

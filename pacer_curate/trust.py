@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pacer_curate.config import ZScore
-from pacer_curate.ribbon import MAD_SCALE
+from pacer_curate.ribbon import MAD_SCALE, bin_rows
 
 _CHUNK_ELEMENTS = 4_000_000  # bound on the (demos x frames x dims) block sorted at once
 
@@ -77,19 +77,17 @@ class LooStats:
     mad: np.ndarray  # (N,) MAD^(-i)[b]
     support: np.ndarray  # (N,) number of other demos in the bin
 
+    @classmethod
+    def empty(cls, n: int, d: int) -> LooStats:
+        return cls(
+            np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64)
+        )
+
 
 def loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
     """LOO statistics for every frame; one vectorised block per bin (no loop over frames)."""
-    n, d = action.shape
-    stats = LooStats(
-        np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64)
-    )
-    order = np.argsort(bin_index, kind="stable")
-    bounds = np.r_[0, np.cumsum(np.bincount(bin_index, minlength=bins))]
-    for b in range(bins):
-        rows = order[bounds[b] : bounds[b + 1]]
-        if rows.size == 0:
-            continue
+    stats = LooStats.empty(*action.shape)
+    for _, rows in bin_rows(bin_index, bins):
         demos, owner = np.unique(episode[rows], return_inverse=True)
         anchor, med_r, mad, support = loo_bin_stats(action[rows], owner, demos.size)
         stats.anchor[rows] = anchor[owner]
@@ -101,16 +99,8 @@ def loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarra
 
 def pooled_statistics(action: np.ndarray, bin_index: np.ndarray, bins: int) -> LooStats:
     """The ablation without leave-one-out: per-bin statistics over all frames, own demo included."""
-    n, d = action.shape
-    stats = LooStats(
-        np.full((n, d), np.nan), np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int64)
-    )
-    order = np.argsort(bin_index, kind="stable")
-    bounds = np.r_[0, np.cumsum(np.bincount(bin_index, minlength=bins))]
-    for b in range(bins):
-        rows = order[bounds[b] : bounds[b + 1]]
-        if rows.size == 0:
-            continue
+    stats = LooStats.empty(*action.shape)
+    for _, rows in bin_rows(bin_index, bins):
         anchor = np.median(action[rows], axis=0)
         r = np.linalg.norm(action[rows] - anchor, axis=1)
         stats.anchor[rows] = anchor
