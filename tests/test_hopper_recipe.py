@@ -84,3 +84,11 @@ def test_training_budget_is_the_same_number_of_epochs_for_every_method():
     rnn_windows = plan.train_steps("pacer_bcrnn", n_frames) * 64
     assert rnn_windows >= 10 * n_frames / 16 > rnn_windows - 64
     assert Plan(steps=7).train_steps("pacer_bcrnn", n_frames) == 7
+
+
+def test_parallel_training_needs_one_process_per_run():
+    from recipes.hopper.experiment import Plan, Runner
+
+    runner = Runner(Plan(jobs=2, train_backend="inprocess"), ROOT / "outputs" / "unused", verbose=False)
+    with pytest.raises(ValueError, match="--train-backend lerobot-train"):
+        runner.train(n_frames=100)

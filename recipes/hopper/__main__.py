@@ -33,6 +33,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--eval-backend", choices=("inprocess", "lerobot-eval"))
     p.add_argument("--train-backend", choices=("lerobot-train", "inprocess"))
     p.add_argument("--curate-args", default="", help='extra pacer-curate options, e.g. "--z-score centred"')
+    p.add_argument("--jobs", type=int, help="trainings run at the same time (lerobot-train backend)")
     p.add_argument("--fresh", action="store_true", help="delete the work directory first")
     return p.parse_args(argv)
 
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> None:
         "batch_size",
         "eval_backend",
         "train_backend",
+        "jobs",
     ):
         if getattr(args, name) is not None:
             setattr(plan, name, getattr(args, name))

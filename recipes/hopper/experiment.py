@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -53,6 +54,7 @@ class Plan:
         "lerobot-train"  # or "inprocess": lerobot-train's own `train()`, one process for all runs
     )
     extra_train_args: dict[str, list[str]] = field(default_factory=dict)
+    jobs: int = 1  # trainings run at the same time (lerobot-train backend only)
     curate_args: tuple[str, ...] = ()  # extra `pacer-curate` options (default: the paper's settings)
 
     rnn_batch_size: int = 64  # BC-RNN: batch of windows (Table 3)
@@ -185,44 +187,45 @@ class Runner:
         return {k: float(v) for k, v in metrics.items()}
 
     def train(self, n_frames: int) -> dict:
+        """`lerobot-train` every method x seed; with `jobs` > 1 several run at once."""
         p = self.plan
+        if p.jobs > 1 and p.train_backend == "inprocess":
+            raise ValueError("--jobs > 1 needs --train-backend lerobot-train (one process per training)")
         budget = {m: {"steps": p.train_steps(m, n_frames), "batch_size": p.batch(m)} for m in p.methods}
-        for method in p.methods:
-            steps, batch = budget[method]["steps"], budget[method]["batch_size"]
-            for seed in p.seeds:
-                if self.checkpoint(method, seed).exists():
-                    continue
-                out = self.run_dir(method, seed)
-                shutil.rmtree(out, ignore_errors=True)
-                self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch})")
-                args = [
-                    f"--dataset.repo_id={REPO_ID}_pacer",
-                    f"--dataset.root={self.curated_dir}",
-                    f"--policy.type={method}",
-                    "--policy.device=cpu",
-                    "--policy.push_to_hub=false",
-                    f"--batch_size={batch}",
-                    f"--steps={steps}",
-                    f"--save_freq={steps}",
-                    f"--log_freq={max(1, steps // 10)}",
-                    "--num_workers=0",
-                    f"--seed={seed}",
-                    "--wandb.enable=false",
-                    f"--output_dir={out}",
-                    *(
-                        ["--policy.warmup_steps=" + str(max(1, steps // 3))]
-                        if method == "pacer_ileed"
-                        else []
-                    ),
-                    *p.extra_train_args.get(method, []),
-                ]
-                if p.train_backend == "inprocess":
-                    self.commands.append(shlex.join(["lerobot-train", *args]))
-                    self.timed(f"train {method}", train_inprocess, args)
-                else:
-                    log = self.work / "logs" / f"train_{method}_seed{seed}.log"
-                    self.timed(f"train {method}", self.run, [str(BIN / "lerobot-train"), *args], log)
+        todo = [(m, s) for m in p.methods for s in p.seeds if not self.checkpoint(m, s).exists()]
+        with ThreadPoolExecutor(max_workers=max(1, p.jobs)) as pool:
+            for fut in [pool.submit(self.train_one, m, s, **budget[m]) for m, s in todo]:
+                fut.result()
         return budget
+
+    def train_one(self, method: str, seed: int, *, steps: int, batch_size: int) -> None:
+        p = self.plan
+        out = self.run_dir(method, seed)
+        shutil.rmtree(out, ignore_errors=True)
+        self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch_size})")
+        args = [
+            f"--dataset.repo_id={REPO_ID}_pacer",
+            f"--dataset.root={self.curated_dir}",
+            f"--policy.type={method}",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--batch_size={batch_size}",
+            f"--steps={steps}",
+            f"--save_freq={steps}",
+            f"--log_freq={max(1, steps // 10)}",
+            "--num_workers=0",
+            f"--seed={seed}",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+            *(["--policy.warmup_steps=" + str(max(1, steps // 3))] if method == "pacer_ileed" else []),
+            *p.extra_train_args.get(method, []),
+        ]
+        if p.train_backend == "inprocess":
+            self.commands.append(shlex.join(["lerobot-train", *args]))
+            self.timed(f"train {method}", train_inprocess, args)
+        else:
+            log = self.work / "logs" / f"train_{method}_seed{seed}.log"
+            self.timed(f"train {method}", self.run, [str(BIN / "lerobot-train"), *args], log)
 
     def evaluate(self) -> dict:
         """Per-episode returns, keyed [method][setting][seed]."""

@@ -196,6 +196,11 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "|---|---|",
         *[f"| {k} | {_minutes(v)} |" for k, v in result["timings"].items()],
         "",
+        *(
+            [f"With `--jobs {plan['jobs']}` trainings overlap: a train row adds up its runs' wall times.", ""]
+            if plan.get("jobs", 1) > 1
+            else []
+        ),
         "## Commands",
         "",
         "```bash",

@@ -107,7 +107,18 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="skip training: evaluate this checkpoint (e.g. the best one of a run stopped early) and save it",
     )
-    p.add_argument("--trained-steps", type=int, default=None, help="with --finalize-from: its training steps")
+    p.add_argument(
+        "--resume-from",
+        type=Path,
+        default=None,
+        help="continue training this checkpoint for --steps more steps (fresh replay buffer, short warm-up)",
+    )
+    p.add_argument(
+        "--trained-steps",
+        type=int,
+        default=None,
+        help="with --finalize-from/--resume-from: the checkpoint's training steps so far",
+    )
     p.add_argument(
         "--training-command", default=None, help="with --finalize-from: the run's training command"
     )
@@ -125,7 +136,15 @@ def main(argv: list[str] | None = None) -> None:
     env.reset(seed=args.seed)
     eval_env = gym.make(ENV_ID)
     eval_env.reset(seed=args.seed + 1000)
-    model = make_model(args.algo, env, args.seed)
+    prior = 0
+    if args.resume_from is not None:
+        # The replay buffer is not saved with a checkpoint: refill it from the loaded policy
+        # (1k steps) instead of 10k uniform-random steps before updates resume.
+        model = ALGOS[args.algo].load(args.resume_from, env=env, device="cpu", learning_starts=1_000)
+        model.set_random_seed(args.seed)
+        prior = args.trained_steps or 0
+    else:
+        model = make_model(args.algo, env, args.seed)
     ckpt_dir = args.work / f"{args.algo}_seed{args.seed}"
     evalcb = EvalCallback(
         eval_env,
@@ -141,7 +160,9 @@ def main(argv: list[str] | None = None) -> None:
 
     best_path = ckpt_dir / "best_model.zip"
     best = ALGOS[args.algo].load(best_path, device="cpu") if best_path.exists() else model
-    finalize(best, args, argv, steps=args.steps, wall=wall, best_during=float(evalcb.best_mean_reward))
+    finalize(
+        best, args, argv, steps=prior + args.steps, wall=wall, best_during=float(evalcb.best_mean_reward)
+    )
 
 
 def finalize(
