@@ -61,6 +61,7 @@ OPTION_FIELDS = {
     "seed": "seed",
     "phase.method": "phase_method",
     "phase.normalise": "phase_normalise",
+    "phase.horizon": "phase_horizon",
     "phase.margin": "phase_margin",
     "phase.hidden": "phase_hidden",
     "phase.steps": "phase_steps",
@@ -536,6 +537,14 @@ def curate_command(
             help="learned: MLP g_psi trained with the pairwise ranking loss; time: normalised frame index.",
         ),
     ] = _P.method,
+    phase_horizon: Annotated[
+        int | None,
+        typer.Option(
+            rich_help_panel=_PHASE,
+            help="With --phase-method time: tau = t / (HORIZON - 1), e.g. the env's time limit, so demos "
+            "that stop early are not stretched to 1. Default: each demo's own length.",
+        ),
+    ] = _P.horizon,
     phase_normalise: Annotated[
         PhaseNorm,
         typer.Option(

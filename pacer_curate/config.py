@@ -24,7 +24,10 @@ class PhaseConfig:
 
     method: PhaseMethod = "learned"
     """``learned``: MLP scorer g_psi trained with the pairwise ranking loss;
-    ``time``: normalised frame index t / (T_i - 1) of each demo."""
+    ``time``: normalised frame index t / (T_i - 1) of each demo (see ``horizon``)."""
+    horizon: int | None = None
+    """(not in the paper) With ``method="time"``: tau = t / (horizon - 1), clipped to 1, e.g. an env's time
+    limit, so a demo that stops early (a fall) is not stretched to 1. None: each demo's own length."""
     normalise: PhaseNorm = "global"
     """(not in the paper) ``global`` min-max over all frames keeps partial progress of demos that stop early;
     ``per_demo`` stretches every demo to span [0, 1]."""
@@ -96,6 +99,7 @@ class PacerConfig:
             (0.0 <= self.kappa < 1.0, "kappa must be in [0, 1)"),
             (self.phase.steps >= 0, "phase.steps must be >= 0"),
             (self.phase.margin > 0, "phase.margin must be > 0"),
+            (self.phase.horizon is None or self.phase.horizon >= 2, "phase.horizon must be >= 2 frames"),
         ]
         for ok, message in checks:
             if not ok:

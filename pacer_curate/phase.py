@@ -19,10 +19,13 @@ def episode_runs(episode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return starts, lengths
 
 
-def time_phase(episode: np.ndarray) -> np.ndarray:
-    """Normalised frame index t / (T_i - 1) of every frame (0 for a one-frame demo)."""
+def time_phase(episode: np.ndarray, horizon: int | None = None) -> np.ndarray:
+    """Normalised frame index of every frame: t / (T_i - 1) per demo (0 for a one-frame demo), or
+    min(t / (horizon - 1), 1) with a common ``horizon``, which leaves early-stopping demos below 1."""
     starts, lengths = episode_runs(episode)
     position = np.arange(episode.size) - np.repeat(starts, lengths)
+    if horizon is not None:
+        return np.minimum(position / max(horizon - 1, 1), 1.0)
     return position / np.maximum(np.repeat(lengths, lengths) - 1, 1)
 
 
@@ -116,7 +119,7 @@ def estimate_phase(
 ) -> np.ndarray:
     """PHASEESTIMATE of Algorithm 1: the learned ranking phase, or normalised time (``method='time'``)."""
     if config.method == "time":
-        return time_phase(episode)
+        return time_phase(episode, config.horizon)
     return learned_phase(state, episode, config, seed, progress)
 
 

@@ -116,3 +116,16 @@ def test_without_leave_one_out_a_demo_votes_for_itself_and_hides_its_own_slip():
     pooled = curate(state, action, episode, PacerConfig(leave_one_out=False, **cfg))
     assert loo.weight[20:40].max() < 0.1 and pooled.weight[20:40].mean() > 0.9
     _finite(pooled)
+
+
+def test_time_phase_over_a_common_horizon_leaves_early_stopping_demos_below_one():
+    from pacer_curate.phase import time_phase
+
+    episode = np.repeat([0, 1], [10, 4])
+    tau = time_phase(episode, horizon=10)
+    np.testing.assert_allclose(tau[:10], np.arange(10) / 9)
+    np.testing.assert_allclose(tau[10:], np.arange(4) / 9)  # the 4-frame demo ends at 3/9, not 1
+    np.testing.assert_allclose(time_phase(episode)[10:], np.arange(4) / 3)
+    assert time_phase(np.zeros(12, dtype=int), horizon=10).max() == 1.0  # clipped past the horizon
+    with pytest.raises(ValueError, match="horizon"):
+        PacerConfig(phase=PhaseConfig(method="time", horizon=1))

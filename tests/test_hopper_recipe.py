@@ -69,6 +69,16 @@ def test_smoke_run_writes_the_results_doc_and_figure(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(read_lerobot_eval(tmp_path / "eval")) == 1
 
+    # the PACER variants re-curate the smoke run's demos and add one row each to a table with its baselines
+    variants_doc = tmp_path / "variants.md"
+    cmd = [sys.executable, "-m", "recipes.hopper.variants", "--main", str(work), "--work", str(tmp_path)]
+    proc = subprocess.run(
+        [*cmd, "--doc", str(variants_doc)], cwd=ROOT, capture_output=True, text=True, timeout=900, check=False
+    )
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    text = variants_doc.read_text()
+    assert "| PACER, centred z |" in text and "| BC |" in text and "--phase-horizon 1000" in text
+
 
 def test_training_budget_is_the_same_number_of_epochs_for_every_method():
     from recipes.hopper.experiment import Plan
