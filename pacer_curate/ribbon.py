@@ -33,6 +33,12 @@ def bin_rows(bin_index: np.ndarray, bins: int) -> Iterator[tuple[int, np.ndarray
         yield int(b), order[bounds[b] : bounds[b + 1]]
 
 
+def residual_spread(residual: np.ndarray) -> tuple[float, float]:
+    """(median r, MAD_SCALE * median |r - median r|) of a bin's residual norms (Sec. 3.4)."""
+    med = np.median(residual)
+    return float(med), float(MAD_SCALE * np.median(np.abs(residual - med)))
+
+
 def state_speed(state: np.ndarray, episode: np.ndarray) -> np.ndarray:
     """||x_dot|| per frame, by central differences within each demo (per frame; 0 for one-frame demos)."""
     starts, lengths = episode_runs(episode)
@@ -115,8 +121,7 @@ def compute_ribbon(
         alpha_s[b] = np.median(state[rows], axis=0)
         beta_a[b] = np.median(np.linalg.norm(a, axis=1))
         beta_s[b] = np.median(speed[rows])
-        r = np.linalg.norm(a - alpha_a[b], axis=1)
-        mad[b] = MAD_SCALE * np.median(np.abs(r - np.median(r)))
+        _, mad[b] = residual_spread(np.linalg.norm(a - alpha_a[b], axis=1))
         n_demos[b] = np.unique(episode[rows]).size
     return Ribbon(
         count=count,

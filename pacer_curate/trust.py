@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pacer_curate.config import ZScore
-from pacer_curate.ribbon import MAD_SCALE, bin_rows
+from pacer_curate.ribbon import MAD_SCALE, bin_rows, residual_spread
 
 _CHUNK_ELEMENTS = 4_000_000  # bound on the (demos x frames x dims) block sorted at once
 
@@ -102,10 +102,10 @@ def pooled_statistics(action: np.ndarray, bin_index: np.ndarray, bins: int) -> L
     stats = LooStats.empty(*action.shape)
     for _, rows in bin_rows(bin_index, bins):
         anchor = np.median(action[rows], axis=0)
-        r = np.linalg.norm(action[rows] - anchor, axis=1)
         stats.anchor[rows] = anchor
-        stats.median_residual[rows] = np.median(r)
-        stats.mad[rows] = MAD_SCALE * np.median(np.abs(r - np.median(r)))
+        stats.median_residual[rows], stats.mad[rows] = residual_spread(
+            np.linalg.norm(action[rows] - anchor, axis=1)
+        )
         stats.support[rows] = rows.size  # every frame of the bin votes (>= 1)
     return stats
 

@@ -22,8 +22,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from recipes.machine import describe_machine
 
 from .expert import EXPERT_DIR, expert_record
@@ -171,18 +169,12 @@ class Runner:
 
     def detection(self) -> dict:
         """PACER's trust against the ground-truth perturbation mask (AUROC, precision/recall at w < 0.5)."""
-        import pyarrow.parquet as pq
-
+        from pacer_curate.dataset_io import read_dataset
         from pacer_curate.metrics import detection_metrics
 
-        files = sorted((self.curated_dir / "data").rglob("*.parquet"))
-        table = pq.read_table(files[0]).to_pandas() if len(files) == 1 else None
-        if table is None:
-            import pandas as pd
-
-            table = pd.concat([pq.read_table(f).to_pandas() for f in files])
-        weight = np.array([np.asarray(v).reshape(-1)[0] for v in table["pacer.weight"]], dtype=np.float64)
-        truth = np.array([np.asarray(v).reshape(-1)[0] for v in table["ground_truth.corrupted"]]) > 0.5
+        curated = read_dataset(self.curated_dir)
+        weight = curated.vector("pacer.weight")[:, 0]
+        truth = curated.vector("ground_truth.corrupted")[:, 0] > 0.5
         metrics = detection_metrics(weight, truth, threshold=0.5)
         return {k: float(v) for k, v in metrics.items()}
 

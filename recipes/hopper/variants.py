@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
+from pacer_curate.dataset_io import read_dataset
 from recipes.machine import describe_machine
 
 from .experiment import Plan, Runner
@@ -34,12 +34,14 @@ VARIANTS: dict[str, list[str]] = {
 
 def phase_at_the_end(curated: Path) -> dict:
     """Mean phase of the last frame of the demos that fell and of those that ran the whole episode."""
-    files = sorted((curated / "data").rglob("*.parquet"))
-    table = pq.read_table(files, columns=["episode_index", "frame_index", "pacer.phase"]).to_pandas()
-    table["phase"] = [float(np.asarray(v).reshape(-1)[0]) for v in table["pacer.phase"]]
-    last = table.sort_values("frame_index").groupby("episode_index").tail(1)
-    full = last["frame_index"] >= last["frame_index"].max()
-    return {"fell": float(last.loc[~full, "phase"].mean()), "full": float(last.loc[full, "phase"].mean())}
+    ds = read_dataset(curated)
+    episode, frame = ds.column_numpy("episode_index"), ds.column_numpy("frame_index")
+    order = np.lexsort((frame, episode))
+    episode, frame = episode[order], frame[order]
+    phase = ds.vector("pacer.phase")[order, 0]
+    last = np.flatnonzero(np.r_[episode[1:] != episode[:-1], True])  # each demo's final frame
+    full = frame[last] >= frame[last].max()
+    return {"fell": float(phase[last][~full].mean()), "full": float(phase[last][full].mean())}
 
 
 def run_variant(main: Path, work: Path, main_plan: dict, curate_args: list[str], jobs: int) -> dict:
