@@ -1,9 +1,9 @@
 """pacer-curate: PACER progress-aligned curation of imperfect robot demonstrations for LeRobot."""
 
-from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.config import CurationConfig, PhaseConfig
 
 __version__ = "0.1.0"
-__all__ = ["PacerConfig", "PhaseConfig", "__version__", "curate"]
+__all__ = ["CurationConfig", "PhaseConfig", "__version__", "curate"]
 
 
 def __getattr__(name: str):

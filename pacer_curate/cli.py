@@ -4,7 +4,7 @@
 (:func:`pacer_curate.pipeline.curate`: phase -> ribbon -> LOO trust -> pseudo-labels) and writes OUT with
 every original column, episode, task and video plus ``pacer.phase``, ``pacer.weight`` and ``pacer.action``.
 ``pacer-curate demo`` runs it on the built-in synthetic demonstrations; ``inspect`` and ``report`` are
-dispatched to :mod:`pacer_curate.viz`. The CLI's options map one-to-one onto :class:`PacerConfig`.
+dispatched to :mod:`pacer_curate.viz`. The CLI's options map one-to-one onto :class:`CurationConfig`.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ import typer
 
 from pacer_curate import __version__
 from pacer_curate.config import (
+    CurationConfig,
     NoSupport,
-    PacerConfig,
     PhaseConfig,
     PhaseMethod,
     PhaseNorm,
@@ -42,7 +42,7 @@ CORRUPTED = "ground_truth.corrupted"
 LOW_TRUST = 0.5
 """Frames with w below this count as down-weighted in summaries (and in the detection metrics)."""
 
-_C, _P = PacerConfig(), PhaseConfig()  # option defaults come from the dataclasses, so they cannot drift
+_C, _P = CurationConfig(), PhaseConfig()  # option defaults come from the dataclasses, so they cannot drift
 
 OPTION_FIELDS = {
     "bins": "bins",
@@ -68,7 +68,7 @@ OPTION_FIELDS = {
     "phase.pairs_per_step": "phase_pairs",
     "phase.lr": "phase_lr",
 }
-"""PacerConfig field (``phase.*`` for PhaseConfig) -> parameter name of the curate command."""
+"""CurationConfig field (``phase.*`` for PhaseConfig) -> parameter name of the curate command."""
 
 
 class CurationError(DatasetError):
@@ -159,7 +159,7 @@ def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray 
 def curate_dataset(
     in_path: Path,
     out_path: Path,
-    config: PacerConfig | None = None,
+    config: CurationConfig | None = None,
     *,
     state_key: str = "observation.state",
     action_key: str = "action",
@@ -177,7 +177,7 @@ def curate_dataset(
     from pacer_curate import dataset_io as io
     from pacer_curate.pipeline import curate
 
-    config = config or PacerConfig()
+    config = config or CurationConfig()
     log = log or (lambda message: None)
     t_start = time.perf_counter()
     in_path, out_path = Path(in_path), Path(out_path)
@@ -608,19 +608,19 @@ def curate_command(
         _fail(err, debug)
 
 
-def config_from_options(values: dict) -> PacerConfig:
-    """PacerConfig from the command's parameters (inverse of :data:`OPTION_FIELDS`)."""
+def config_from_options(values: dict) -> CurationConfig:
+    """CurationConfig from the command's parameters (inverse of :data:`OPTION_FIELDS`)."""
     top, phase = {}, {}
     for field_name, param in OPTION_FIELDS.items():
         if field_name.startswith("phase."):
             phase[field_name.split(".")[1]] = values[param]
         else:
             top[field_name] = values[param]
-    return PacerConfig(phase=PhaseConfig(**phase), **top)
+    return CurationConfig(phase=PhaseConfig(**phase), **top)
 
 
 def run_and_report(
-    in_path: Path, out_path: Path, config: PacerConfig, *, quiet: bool, as_json: bool, **kw
+    in_path: Path, out_path: Path, config: CurationConfig, *, quiet: bool, as_json: bool, **kw
 ) -> dict:
     """Run :func:`curate_dataset` with status lines, a summary table (stderr) or JSON (stdout)."""
     from rich.console import Console
@@ -679,7 +679,7 @@ def demo_command(
             centred = run_and_report(
                 out / "raw",
                 out / "curated-centred",
-                PacerConfig(seed=seed, z_score="centred"),
+                CurationConfig(seed=seed, z_score="centred"),
                 quiet=True,
                 as_json=False,
             )

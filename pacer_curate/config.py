@@ -44,7 +44,7 @@ class PhaseConfig:
 
 
 @dataclass
-class PacerConfig:
+class CurationConfig:
     """PACER curation hyperparameters; defaults are the paper's (Table 3) where it gives them."""
 
     phase: PhaseConfig = field(default_factory=PhaseConfig)
@@ -103,7 +103,7 @@ class PacerConfig:
         ]
         for ok, message in checks:
             if not ok:
-                raise ValueError(f"invalid PacerConfig: {message}")
+                raise ValueError(f"invalid CurationConfig: {message}")
         for name, allowed in [
             ("z_score", ZScore),
             ("residual", Residual),
@@ -111,10 +111,10 @@ class PacerConfig:
             ("no_support", NoSupport),
         ]:
             if getattr(self, name) not in allowed.__args__:
-                raise ValueError(f"invalid PacerConfig: {name} must be one of {allowed.__args__}")
+                raise ValueError(f"invalid CurationConfig: {name} must be one of {allowed.__args__}")
         if self.phase.method not in PhaseMethod.__args__ or self.phase.normalise not in PhaseNorm.__args__:
             raise ValueError(
-                "invalid PacerConfig: phase.method must be learned|time, phase.normalise global|per_demo"
+                "invalid CurationConfig: phase.method must be learned|time, phase.normalise global|per_demo"
             )
 
     def to_dict(self) -> dict:

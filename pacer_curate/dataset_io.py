@@ -26,6 +26,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pacer_curate.schema import column_to_numpy
+
 V21, V30 = "v2.1", "v3.0"
 SUPPORTED_VERSIONS = (V21, V30)
 FLOAT_DTYPES = ("float16", "float32", "float64")
@@ -117,28 +119,13 @@ class SourceDataset:
                 f"{role} key '{key}' is {ft['dtype']} with shape {list(ft.get('shape', []))}, not a float "
                 f"vector; float vector features present: {present}"
             )
-        return column_to_numpy(self.table.column(key))
+        try:
+            return column_to_numpy(self.table.column(key), f"{role} '{key}'")
+        except ValueError as err:
+            raise DatasetError(f"{self.root}: {err}") from None
 
     def column_numpy(self, key: str) -> np.ndarray:
         return self.table.column(key).to_numpy()
-
-
-def column_to_numpy(column: pa.ChunkedArray) -> np.ndarray:
-    """A scalar or fixed/variable list arrow column as an (N, d) float64 array (NaN where null)."""
-    arr = column.combine_chunks()
-    n = len(arr)
-    if (
-        pa.types.is_fixed_size_list(arr.type)
-        or pa.types.is_list(arr.type)
-        or pa.types.is_large_list(arr.type)
-    ):
-        if arr.null_count:
-            raise DatasetError(f"column has {arr.null_count} null rows; fill or drop those frames")
-        flat = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
-        if n and flat.size % n:
-            raise DatasetError("column has rows of different lengths; every frame needs the same dimension")
-        return flat.reshape(n, -1 if n else 0)
-    return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(n, 1)
 
 
 def numpy_to_column(values: np.ndarray, feature: dict, like: pa.DataType | None = None) -> pa.Array:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pacer_curate.config import PacerConfig
+from pacer_curate.config import CurationConfig
 
 DEMO_MARKER = ".pacer-demo"
 """File marking a folder as created by the demo (only such folders are replaced on a rerun)."""
@@ -78,7 +78,7 @@ def run_demo(
     seed: int = 0,
     quiet: bool = False,
     as_json: bool = False,
-    config: PacerConfig | None = None,
+    config: CurationConfig | None = None,
     **demo_kwargs,
 ) -> dict:
     """Build ``out/raw``, curate it into ``out/curated`` and return the run record (with ``detection``).
@@ -92,5 +92,5 @@ def run_demo(
     out = Path(out)
     _prepare(out)
     raw = build_demo_dataset(out / "raw", n_demos=n_demos, seed=seed, **demo_kwargs)
-    config = config or PacerConfig(seed=seed)
+    config = config or CurationConfig(seed=seed)
     return run_and_report(raw, out / "curated", config, quiet=quiet, as_json=as_json)

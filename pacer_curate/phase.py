@@ -6,17 +6,9 @@ All functions take frames sorted by (episode, frame) so that each episode is one
 from __future__ import annotations
 
 import numpy as np
-import torch
-from tqdm.auto import tqdm
 
 from pacer_curate.config import PhaseConfig, PhaseNorm
-
-
-def episode_runs(episode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start offsets and lengths of the contiguous episode runs of a sorted episode array."""
-    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
-    lengths = np.diff(np.r_[starts, episode.size])
-    return starts, lengths
+from pacer_curate.stats import episode_runs
 
 
 def time_phase(episode: np.ndarray, horizon: int | None = None) -> np.ndarray:
@@ -76,6 +68,9 @@ def learned_phase(
     L_rank = mean over sampled pairs t > t' of log(1 + exp(m - (g(x_t) - g(x_t')))) (Sec. 3.2), on states
     standardised per dimension; Adam; everything seeded.
     """
+    import torch  # lazy: only the learned phase needs torch
+    from tqdm.auto import tqdm
+
     x = np.asarray(state, dtype=np.float32)
     mean, std = x.mean(axis=0), x.std(axis=0)
     x = (x - mean) / np.where(std > 1e-12, std, 1.0)

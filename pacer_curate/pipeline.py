@@ -12,14 +12,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from pacer_curate.config import PacerConfig
+from pacer_curate.config import CurationConfig
 from pacer_curate.phase import estimate_phase, phase_rate
-from pacer_curate.repair import ema_smooth, pseudo_labels
+from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
-from pacer_curate.trust import LooStats, loo_statistics, pooled_statistics, robust_z, tukey_weight
+from pacer_curate.schema import LOW_TRUST
+from pacer_curate.trust import loo_statistics, pooled_statistics, robust_z, tukey_weight, widen_support
 
 DOWNWEIGHT_WARNING = 0.3
-"""Warn when more than this fraction of a group's frames get w < 0.5."""
+"""Warn when more than this fraction of a group's frames get w < LOW_TRUST."""
 
 
 @dataclass
@@ -65,48 +66,11 @@ def _validate(state: np.ndarray, action: np.ndarray, episode: np.ndarray, *other
         raise ValueError("no frames to curate")
 
 
-def choose_tangent(state: np.ndarray, action: np.ndarray, episode: np.ndarray, mode: str) -> str:
-    """t_dir choice of Sec. 3.5 step 2: ``state`` when the action lives in the state's velocity space.
-
-    ``auto`` picks the state tangent when d_a == d_x and the median cosine between a_t and the state's
-    finite difference x_{t+1} - x_t (within demos) exceeds 0.5.
-    """
-    if mode != "auto":
-        return mode
-    if state.shape[1] != action.shape[1]:
-        return "action"
-    same = episode[1:] == episode[:-1]
-    dx, a = np.diff(state, axis=0)[same], action[:-1][same]
-    norms = np.linalg.norm(dx, axis=1) * np.linalg.norm(a, axis=1)
-    ok = norms > 0
-    if not ok.any():
-        return "action"
-    cosine = np.sum(dx[ok] * a[ok], axis=1) / norms[ok]
-    return "state" if np.median(cosine) > 0.5 else "action"
-
-
-def _widen_support(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, stats: LooStats) -> None:
-    """``no_support='widen'``: for bins no other demo reaches, pool the nearest bins that others do reach."""
-    alone = stats.support == 0
-    for b, demo in {(int(b), int(e)) for b, e in zip(bin_index[alone], episode[alone], strict=True)}:
-        others = episode != demo  # never empty: a group has >= 2 demos
-        distance = np.abs(bin_index[others] - b)
-        pool = np.flatnonzero(others)[distance == distance.min()]
-        rows = np.flatnonzero((bin_index == b) & (episode == demo))
-        anchor = np.median(action[pool], axis=0)
-        r_pool = np.linalg.norm(action[pool] - anchor, axis=1)
-        med = np.median(r_pool)
-        stats.anchor[rows] = anchor
-        stats.median_residual[rows] = med
-        stats.mad[rows] = 1.4826 * np.median(np.abs(r_pool - med))
-        stats.support[rows] = np.unique(episode[pool]).size
-
-
 def _curate_group(
     state: np.ndarray,
     action: np.ndarray,
     episode: np.ndarray,
-    cfg: PacerConfig,
+    cfg: CurationConfig,
     seed: int,
     progress: bool,
     timings: dict[str, float],
@@ -132,7 +96,7 @@ def _curate_group(
     else:
         stats = pooled_statistics(work, bin_index, cfg.bins)
     if cfg.no_support == "widen":
-        _widen_support(work, bin_index, episode, stats)
+        widen_support(work, bin_index, episode, stats)
     supported = stats.support > 0
     residual = np.where(supported, np.linalg.norm(work - np.nan_to_num(stats.anchor), axis=1), 0.0)
     z = np.where(supported, robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score), 0.0)
@@ -174,7 +138,7 @@ def curate(
     state: np.ndarray,
     action: np.ndarray,
     episode_index: np.ndarray,
-    config: PacerConfig | None = None,
+    config: CurationConfig | None = None,
     *,
     group: np.ndarray | None = None,
     frame_index: np.ndarray | None = None,
@@ -196,7 +160,7 @@ def curate(
     Raises:
         ValueError: on malformed input (one line naming the problem and the fix).
     """
-    cfg = config or PacerConfig()
+    cfg = config or CurationConfig()
     state = np.asarray(state, dtype=np.float64)
     action = np.asarray(action, dtype=np.float64)
     if state.ndim == 1:
@@ -239,12 +203,13 @@ def curate(
         for key in out:
             out[key][rows] = res[key]
         ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
-        low = float(np.mean(res["weight"] < 0.5))
+        low = float(np.mean(res["weight"] < LOW_TRUST))
         if low > DOWNWEIGHT_WARNING:
             hint = (
                 " try z_score='centred'" if cfg.z_score == "paper" else " check the phase and the bin count"
             )
             warnings.append(
-                f"{label}: {low:.0%} of frames have trust w < 0.5, more than local slip-ups explain;{hint}"
+                f"{label}: {low:.0%} of frames have trust w < {LOW_TRUST}, more than local slip-ups "
+                f"explain;{hint}"
             )
     return CurationResult(ribbons=ribbons, tangent=tangents, timings=timings, warnings=warnings, **out)

@@ -12,7 +12,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from pacer_curate.phase import episode_runs
+from pacer_curate.stats import episode_runs
+
+
+def choose_tangent(state: np.ndarray, action: np.ndarray, episode: np.ndarray, mode: str) -> str:
+    """t_dir choice of Sec. 3.5 step 2: ``state`` when the action lives in the state's velocity space.
+
+    ``auto`` picks the state tangent when d_a == d_x and the median cosine between a_t and the state's
+    finite difference x_{t+1} - x_t (within demos) exceeds 0.5.
+    """
+    if mode != "auto":
+        return mode
+    if state.shape[1] != action.shape[1]:
+        return "action"
+    same = episode[1:] == episode[:-1]
+    dx, a = np.diff(state, axis=0)[same], action[:-1][same]
+    norms = np.linalg.norm(dx, axis=1) * np.linalg.norm(a, axis=1)
+    ok = norms > 0
+    if not ok.any():
+        return "action"
+    cosine = np.sum(dx[ok] * a[ok], axis=1) / norms[ok]
+    return "state" if np.median(cosine) > 0.5 else "action"
 
 
 def pseudo_labels(

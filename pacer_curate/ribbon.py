@@ -7,36 +7,17 @@ versions used for trust live in :mod:`pacer_curate.trust`.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from pacer_curate.phase import episode_runs
-
-MAD_SCALE = 1.4826
-"""Gaussian consistency factor of the median absolute deviation (Sec. 3.4)."""
+from pacer_curate.stats import bin_rows, episode_runs, residual_spread
 
 
 def assign_bins(phase: np.ndarray, bins: int) -> np.ndarray:
     """Bin index floor(tau * B), with tau = 1 in the last bin (I_b of Sec. 3.3)."""
     return np.minimum((np.asarray(phase) * bins).astype(np.int64), bins - 1)
-
-
-def bin_rows(bin_index: np.ndarray, bins: int) -> Iterator[tuple[int, np.ndarray]]:
-    """(b, frame indices of I_b) for every non-empty bin: the one loop over bins that all statistics share."""
-    count = np.bincount(bin_index, minlength=bins)
-    order = np.argsort(bin_index, kind="stable")
-    bounds = np.r_[0, np.cumsum(count)]
-    for b in np.flatnonzero(count):
-        yield int(b), order[bounds[b] : bounds[b + 1]]
-
-
-def residual_spread(residual: np.ndarray) -> tuple[float, float]:
-    """(median r, MAD_SCALE * median |r - median r|) of a bin's residual norms (Sec. 3.4)."""
-    med = np.median(residual)
-    return float(med), float(MAD_SCALE * np.median(np.abs(residual - med)))
 
 
 def state_speed(state: np.ndarray, episode: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pacer_curate.config import ZScore
-from pacer_curate.ribbon import MAD_SCALE, bin_rows, residual_spread
+from pacer_curate.stats import MAD_SCALE, bin_rows, residual_spread
 
 _CHUNK_ELEMENTS = 4_000_000  # bound on the (demos x frames x dims) block sorted at once
 
@@ -126,3 +126,18 @@ def tukey_weight(z: np.ndarray, c: float, w_min: float) -> np.ndarray:
     """Tukey biweight (1 - (z/c)^2)^2 for z <= c, else 0, floored at w_min (Sec. 3.4)."""
     w = np.where(z <= c, (1.0 - (z / c) ** 2) ** 2, 0.0)
     return np.maximum(w, w_min)
+
+
+def widen_support(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, stats: LooStats) -> None:
+    """``no_support='widen'``: for bins no other demo reaches, pool the nearest bins that others do reach."""
+    alone = stats.support == 0
+    for b, demo in {(int(b), int(e)) for b, e in zip(bin_index[alone], episode[alone], strict=True)}:
+        others = episode != demo  # never empty: a group has >= 2 demos
+        distance = np.abs(bin_index[others] - b)
+        pool = np.flatnonzero(others)[distance == distance.min()]
+        rows = np.flatnonzero((bin_index == b) & (episode == demo))
+        anchor = np.median(action[pool], axis=0)
+        r_pool = np.linalg.norm(action[pool] - anchor, axis=1)
+        stats.anchor[rows] = anchor
+        stats.median_residual[rows], stats.mad[rows] = residual_spread(r_pool)
+        stats.support[rows] = np.unique(episode[pool]).size

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pacer_curate.config import PacerConfig
+from pacer_curate.config import CurationConfig
 from pacer_curate.metrics import detection_metrics
 from pacer_curate.pipeline import curate
 from pacer_curate.synthetic import make_demos
@@ -65,7 +65,7 @@ def main() -> None:
             rows = []
             for seed in range(args.seeds):
                 demos = make_demos(n_demos=10, dim=dim, seed=100 + seed)
-                cfg = PacerConfig(z_score=z_score, residual=residual, seed=seed)
+                cfg = CurationConfig(z_score=z_score, residual=residual, seed=seed)
                 res = curate(demos.state, demos.action, demos.episode_index, cfg)
                 m = detection_metrics(res.weight, demos.corrupted)
                 clean, far = ~demos.corrupted, frames_since_slip(demos) > 40
@@ -80,7 +80,7 @@ def main() -> None:
 
     big = make_demos(n_demos=100, dim=14, frames=(250, 350), seed=0)
     t0 = time.perf_counter()
-    res = curate(big.state, big.action, big.episode_index, PacerConfig())
+    res = curate(big.state, big.action, big.episode_index, CurationConfig())
     total = time.perf_counter() - t0
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items())
     lines += [

@@ -16,9 +16,18 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-PHASE, WEIGHT, TARGET, RAW = "pacer.phase", "pacer.weight", "pacer.action", "pacer.action_raw"
-CORRUPTED = "ground_truth.corrupted"
-STATE, ACTION = "observation.state", "action"
+from pacer_curate.schema import (
+    ACTION,
+    CORRUPTED,
+    CURATION_PATH,
+    PHASE,
+    RAW,
+    RIBBON_PATH,
+    STATE,
+    TARGET,
+    WEIGHT,
+    column_to_numpy,
+)
 
 
 @dataclass
@@ -117,15 +126,7 @@ def flatten_names(names: object, dim: int) -> list[str]:
 
 def _matrix(table: pa.Table, name: str) -> np.ndarray:
     """A (N, d) float64 matrix from a scalar or list column."""
-    column = table.column(name).combine_chunks()
-    if (
-        pa.types.is_list(column.type)
-        or pa.types.is_fixed_size_list(column.type)
-        or pa.types.is_large_list(column.type)
-    ):
-        values = column.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
-        return values.reshape(len(column), -1) if len(column) else values.reshape(0, 1)
-    return column.to_numpy(zero_copy_only=False).astype(np.float64).reshape(-1, 1)
+    return column_to_numpy(table.column(name), name)
 
 
 def load_curated(root: Path | str) -> CuratedDataset:
@@ -168,8 +169,8 @@ def load_curated(root: Path | str) -> CuratedDataset:
     raw_name, target_name = (RAW, ACTION) if RAW in have else (ACTION, TARGET)
     raw_action = _matrix(table, raw_name)
     state = _matrix(table, STATE) if STATE in have else None
-    ribbon_path = root / "meta" / "pacer" / "ribbon.parquet"
-    curation_path = root / "meta" / "pacer" / "curation.json"
+    ribbon_path = root / RIBBON_PATH
+    curation_path = root / CURATION_PATH
     return CuratedDataset(
         root=root,
         fps=fps,

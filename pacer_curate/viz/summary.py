@@ -8,9 +8,10 @@ import re
 import numpy as np
 import pandas as pd
 
+from pacer_curate.schema import LOW_TRUST
 from pacer_curate.viz.data import CuratedDataset
 
-DEFAULT_THRESHOLD = 0.5
+DEFAULT_THRESHOLD = LOW_TRUST
 """Frames with trust w below this are "down-weighted" (drawn red, as in the paper's Fig. 1)."""
 
 

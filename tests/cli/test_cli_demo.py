@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 from _cli_utils import curation_record, data_table, run_cli
 
-from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.config import CurationConfig, PhaseConfig
 from pacer_curate.demo import DEMO_MARKER, run_demo
 
 SMALL = dict(
     n_demos=4,
     frames=(30, 45),
     quiet=True,
-    config=PacerConfig(phase=PhaseConfig(steps=30, pairs_per_step=256), bins=12),
+    config=CurationConfig(phase=PhaseConfig(steps=30, pairs_per_step=256), bins=12),
 )
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.config import CurationConfig, PhaseConfig
 from pacer_curate.pipeline import curate
 
-FAST = PacerConfig(phase=PhaseConfig(steps=20, pairs_per_step=64))
+FAST = CurationConfig(phase=PhaseConfig(steps=20, pairs_per_step=64))
 
 
 def _finite(res) -> None:
@@ -49,7 +49,7 @@ def test_only_one_frame_demos_cannot_learn_a_phase_but_time_works():
     state, action, episode = _demos([1, 1, 1])
     with pytest.raises(ValueError, match="at least 2 frames.*'time'"):
         curate(state, action, episode, FAST)
-    _finite(curate(state, action, episode, PacerConfig(phase=PhaseConfig(method="time"))))
+    _finite(curate(state, action, episode, CurationConfig(phase=PhaseConfig(method="time"))))
 
 
 def test_constant_actions_have_zero_mad_and_full_trust():
@@ -78,7 +78,7 @@ def test_mismatched_lengths_are_a_clear_error():
 
 def test_empty_bins_are_nan_in_the_ribbon_only():
     state, action, episode = _demos([6, 7, 5])
-    res = curate(state, action, episode, PacerConfig(bins=96, phase=PhaseConfig(method="time")))
+    res = curate(state, action, episode, CurationConfig(bins=96, phase=PhaseConfig(method="time")))
     _finite(res)
     ribbon = res.ribbons[-1]
     assert (ribbon.count == 0).any() and np.isnan(ribbon.alpha_a[ribbon.count == 0]).all()
@@ -87,21 +87,21 @@ def test_empty_bins_are_nan_in_the_ribbon_only():
 def test_frames_no_other_demo_reaches_keep_their_label_by_default():
     state, action, episode = _demos([40, 23])
     phase_cfg = PhaseConfig(method="time")
-    res = curate(state, action, episode, PacerConfig(bins=200, phase=phase_cfg))
+    res = curate(state, action, episode, CurationConfig(bins=200, phase=phase_cfg))
     alone = res.support == 0
     assert alone.any()
     np.testing.assert_array_equal(res.weight[alone], 1.0)
     np.testing.assert_allclose(res.target[alone], action[alone])
-    widened = curate(state, action, episode, PacerConfig(bins=200, phase=phase_cfg, no_support="widen"))
+    widened = curate(state, action, episode, CurationConfig(bins=200, phase=phase_cfg, no_support="widen"))
     assert (widened.support > 0).all()
     _finite(widened)
 
 
 def test_invalid_hyperparameters_are_rejected():
     with pytest.raises(ValueError, match="w_min must be in"):
-        PacerConfig(w_min=2.0)
+        CurationConfig(w_min=2.0)
     with pytest.raises(ValueError, match="z_score must be one of"):
-        PacerConfig(z_score="robust")
+        CurationConfig(z_score="robust")
 
 
 def test_without_leave_one_out_a_demo_votes_for_itself_and_hides_its_own_slip():
@@ -112,8 +112,8 @@ def test_without_leave_one_out_a_demo_votes_for_itself_and_hides_its_own_slip():
     action = 1.0 + 0.01 * rng.normal(size=(120, 1))
     action[20:40] += 0.5  # demo 0 slips over a third of its length
     cfg = dict(bins=6, z_score="centred", phase=PhaseConfig(method="time"))
-    loo = curate(state, action, episode, PacerConfig(**cfg))
-    pooled = curate(state, action, episode, PacerConfig(leave_one_out=False, **cfg))
+    loo = curate(state, action, episode, CurationConfig(**cfg))
+    pooled = curate(state, action, episode, CurationConfig(leave_one_out=False, **cfg))
     assert loo.weight[20:40].max() < 0.1 and pooled.weight[20:40].mean() > 0.9
     _finite(pooled)
 
@@ -128,4 +128,4 @@ def test_time_phase_over_a_common_horizon_leaves_early_stopping_demos_below_one(
     np.testing.assert_allclose(time_phase(episode)[10:], np.arange(4) / 3)
     assert time_phase(np.zeros(12, dtype=int), horizon=10).max() == 1.0  # clipped past the horizon
     with pytest.raises(ValueError, match="horizon"):
-        PacerConfig(phase=PhaseConfig(method="time", horizon=1))
+        CurationConfig(phase=PhaseConfig(method="time", horizon=1))

@@ -23,7 +23,7 @@ from _cli_utils import (
 
 from pacer_curate import dataset_io
 from pacer_curate.cli import OPTION_FIELDS, curate_app
-from pacer_curate.config import PacerConfig
+from pacer_curate.config import CurationConfig
 
 NEW = ("pacer.phase", "pacer.weight", "pacer.action")
 
@@ -76,7 +76,7 @@ def test_new_columns_have_valid_ranges_and_stats(base_out):
     weight = table.column("pacer.weight").to_numpy()
     assert table.schema.field("pacer.weight").type == pa.float32()
     assert phase.min() >= 0.0 and phase.max() <= 1.0
-    w_min = PacerConfig().w_min
+    w_min = CurationConfig().w_min
     assert weight.min() >= np.float32(w_min) - 1e-7 and weight.max() <= 1.0
     assert weight.min() < 1.0, "the planted corruptions should lower some trust"
     stats = json.loads((base_out / "meta" / "stats.json").read_text())
@@ -364,7 +364,7 @@ def test_every_engine_hyperparameter_is_an_option_with_the_paper_default():
     import typer.main
 
     params = {p.name: p for p in typer.main.get_command(curate_app).params}
-    defaults = PacerConfig().to_dict()
+    defaults = CurationConfig().to_dict()
     for field_name, param in OPTION_FIELDS.items():
         section, _, attr = field_name.rpartition(".")
         expected = defaults[section][attr] if section else defaults[attr]

@@ -6,11 +6,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.config import CurationConfig, PhaseConfig
 from pacer_curate.pipeline import curate
 
 
-def reference_curation(state, action, episode, bins, cfg: PacerConfig, tangent: str):
+def reference_curation(state, action, episode, bins, cfg: CurationConfig, tangent: str):
     """Per frame: collect the other demos' frames of the same bin and apply the paper's formulas."""
     n, d = action.shape
     weight, target, anchor_of = np.ones(n), action.copy(), action.copy()
@@ -93,7 +93,7 @@ def demo_sets(draw):
 @given(demo_sets())
 def test_loo_weights_and_targets_match_per_frame_reference(data):
     state, action, episode, bins, z_score = data
-    cfg = PacerConfig(bins=bins, z_score=z_score, phase=PhaseConfig(method="time"))
+    cfg = CurationConfig(bins=bins, z_score=z_score, phase=PhaseConfig(method="time"))
     res = curate(state, action, episode, cfg)
     weight, target = reference_curation(state, action, episode, res.bin, cfg, res.tangent[-1])
     np.testing.assert_allclose(res.weight, weight, rtol=1e-9, atol=1e-12)
@@ -107,7 +107,7 @@ def test_frames_in_any_order_give_the_same_per_frame_result():
     frame = np.tile(np.arange(25), 4)
     state = np.cumsum(rng.normal(size=(100, 3)), axis=0)
     action = rng.normal(size=(100, 3))
-    cfg = PacerConfig(bins=8, phase=PhaseConfig(method="time"))
+    cfg = CurationConfig(bins=8, phase=PhaseConfig(method="time"))
     ref = curate(state, action, episode, cfg, frame_index=frame)
     perm = rng.permutation(100)
     shuffled = curate(state[perm], action[perm], episode[perm], cfg, frame_index=frame[perm])

@@ -14,7 +14,7 @@ pytest.importorskip("lerobot_env_pacer_wipe")
 
 from recipes.franka_wipe.experiment import METHODS, summarise, train_steps  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_every_method_gets_the_same_number_of_epochs() -> None:

@@ -8,16 +8,17 @@ import pytest
 from _cli_utils import VIDEO_KEY, write_v21_dataset
 
 from pacer_curate import dataset_io as io
+from pacer_curate import schema
 
 
 def test_vector_columns_round_trip_through_lerobot_layout():
     values = np.arange(12, dtype=np.float64).reshape(4, 3) / 7
     col = io.numpy_to_column(values, {"dtype": "float32", "shape": [3], "names": None})
     assert pa.types.is_fixed_size_list(col.type)
-    np.testing.assert_allclose(io.column_to_numpy(pa.chunked_array([col])), values.astype(np.float32))
+    np.testing.assert_allclose(schema.column_to_numpy(pa.chunked_array([col])), values.astype(np.float32))
     scalar = io.numpy_to_column(values[:, :1], {"dtype": "float32", "shape": [1], "names": None})
     assert scalar.type == pa.float32()  # LeRobot stores shape (1,) as a plain scalar column
-    assert io.column_to_numpy(pa.chunked_array([scalar])).shape == (4, 1)
+    assert schema.column_to_numpy(pa.chunked_array([scalar])).shape == (4, 1)
 
 
 def test_replacing_a_column_keeps_its_arrow_type():

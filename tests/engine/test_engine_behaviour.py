@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import kendalltau
 
-from pacer_curate.config import PacerConfig, PhaseConfig
+from pacer_curate.config import CurationConfig, PhaseConfig
 from pacer_curate.metrics import detection_metrics
 from pacer_curate.pipeline import curate
 from pacer_curate.synthetic import make_demos
@@ -16,7 +16,7 @@ from pacer_curate.synthetic import make_demos
 def planted(request):
     dim, z_score = request.param
     demos = make_demos(n_demos=10, dim=dim, seed=7)
-    return demos, curate(demos.state, demos.action, demos.episode_index, PacerConfig(z_score=z_score))
+    return demos, curate(demos.state, demos.action, demos.episode_index, CurationConfig(z_score=z_score))
 
 
 def test_planted_frames_get_low_trust_and_clean_frames_keep_it(planted):
@@ -48,7 +48,7 @@ def test_paper_z_score_flags_more_inliers_as_the_action_dimension_grows():
     for dim in (2, 14):
         demos = make_demos(n_demos=8, dim=dim, seed=3)
         res = curate(
-            demos.state, demos.action, demos.episode_index, PacerConfig(phase=PhaseConfig(method="time"))
+            demos.state, demos.action, demos.episode_index, CurationConfig(phase=PhaseConfig(method="time"))
         )
         clean_low.append(np.mean(res.weight[~demos.corrupted] < 0.5))
     assert clean_low[1] > clean_low[0]
@@ -61,7 +61,7 @@ def clean_varied_pace():
 
 def test_learned_phase_is_monotone_in_time_per_demo(clean_varied_pace):
     demos = clean_varied_pace
-    res = curate(demos.state, demos.action, demos.episode_index, PacerConfig())
+    res = curate(demos.state, demos.action, demos.episode_index, CurationConfig())
     for e in np.unique(demos.episode_index):
         rows = demos.episode_index == e
         assert kendalltau(res.phase[rows], demos.frame_index[rows]).statistic >= 0.95
@@ -70,9 +70,9 @@ def test_learned_phase_is_monotone_in_time_per_demo(clean_varied_pace):
 
 def test_learned_phase_aligns_the_same_point_across_paces_better_than_time(clean_varied_pace):
     demos = clean_varied_pace
-    learned = curate(demos.state, demos.action, demos.episode_index, PacerConfig()).phase
+    learned = curate(demos.state, demos.action, demos.episode_index, CurationConfig()).phase
     timed = curate(
-        demos.state, demos.action, demos.episode_index, PacerConfig(phase=PhaseConfig(method="time"))
+        demos.state, demos.action, demos.episode_index, CurationConfig(phase=PhaseConfig(method="time"))
     ).phase
     spread = {"learned": [], "time": []}
     for s_star in np.linspace(0.1, 0.9, 9):  # the same geometric point: the frame nearest true progress s*
@@ -91,8 +91,8 @@ def test_global_phase_keeps_early_stops_below_one_and_per_demo_stretches_them():
     demos = make_demos(n_demos=6, dim=2, segments_per_demo=(0, 0), seed=5)
     keep = demos.frame_index < np.where(demos.episode_index == 0, 80, 10_000)  # demo 0 stops early
     args = (demos.state[keep], demos.action[keep], demos.episode_index[keep])
-    global_phase = curate(*args, PacerConfig()).phase
-    per_demo = curate(*args, PacerConfig(phase=PhaseConfig(normalise="per_demo"))).phase
+    global_phase = curate(*args, CurationConfig()).phase
+    per_demo = curate(*args, CurationConfig(phase=PhaseConfig(normalise="per_demo"))).phase
     first = demos.episode_index[keep] == 0
     assert global_phase[first].max() < 0.7
     assert per_demo[first].max() == pytest.approx(1.0)
@@ -100,7 +100,7 @@ def test_global_phase_keeps_early_stops_below_one_and_per_demo_stretches_them():
 
 def test_same_input_and_seed_give_bit_identical_outputs():
     demos = make_demos(n_demos=5, dim=4, seed=2)
-    runs = [curate(demos.state, demos.action, demos.episode_index, PacerConfig(seed=4)) for _ in range(2)]
+    runs = [curate(demos.state, demos.action, demos.episode_index, CurationConfig(seed=4)) for _ in range(2)]
     for key in ("phase", "weight", "target", "z"):
         np.testing.assert_array_equal(getattr(runs[0], key), getattr(runs[1], key))
     assert runs[0].ribbon_frame().equals(runs[1].ribbon_frame())

@@ -70,14 +70,14 @@ def test_learned_state_only_phase_orders_every_demo_in_time(demos) -> None:
     """The open arc (0.9 of a loop) keeps start and end states apart, so g(x) can rank them (Sec. 3.2)."""
     from scipy.stats import kendalltau
 
-    from pacer_curate.config import PacerConfig
+    from pacer_curate.config import CurationConfig
     from pacer_curate.pipeline import curate
 
     res = curate(
         demos.state.astype(np.float64),
         demos.action.astype(np.float64),
         demos.episode_index,
-        config=PacerConfig(),
+        config=CurationConfig(),
     )
     for rows in demos.episodes():
         tau = kendalltau(demos.frame_index[rows], res.phase[rows])[0]

@@ -13,7 +13,7 @@ from scipy import stats
 
 from recipes.hopper.report import claim_check, markdown_table, seed_summary, summarise_returns
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_seed_summary_is_over_per_seed_means_with_a_student_t_interval():

@@ -1,0 +1,67 @@
+"""Curated outputs are pinned bit for bit: a refactor that changes what the engine computes fails here.
+
+The hashes were recorded before the redesign (issue 15) with the code of commit 13950b3. A change that is
+*meant* to alter the outputs (a new default, a new statistic) must add a new preset or update these hashes
+in the same commit, saying why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pacer_curate import CurationConfig, PhaseConfig
+from pacer_curate.pipeline import curate
+from pacer_curate.synthetic import make_demos
+
+ENGINE_CASES = {
+    "time_paper": (dict(bins=16), dict(method="time"), "2600ebc5758fe3aa"),
+    "time_centred_pace": (
+        dict(bins=16, z_score="centred", residual="pace"),
+        dict(method="time"),
+        "a893521a6038ba9a",
+    ),
+    "time_kappa_widen": (
+        dict(bins=40, kappa=0.5, no_support="widen"),
+        dict(method="time"),
+        "68b4711536d4c2ce",
+    ),
+    "time_noloo": (dict(bins=16, leave_one_out=False), dict(method="time"), "42b423cb3508642a"),
+    "learned": (dict(bins=16), dict(steps=40, pairs_per_step=256), "3b1634d7676b57f4"),
+}
+
+
+def digest(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("case", sorted(ENGINE_CASES))
+def test_engine_outputs_match_the_pinned_hash(case: str) -> None:
+    top, phase, expected = ENGINE_CASES[case]
+    d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
+    cfg = CurationConfig(**top, phase=PhaseConfig(**phase))
+    r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
+    assert digest(r.phase, r.weight, r.target) == expected
+
+
+@pytest.mark.slow
+def test_embedded_demo_curated_columns_match_the_pinned_hash(tmp_path) -> None:
+    from pacer_curate.cli import main
+    from pacer_curate.demo import build_demo_dataset
+
+    build_demo_dataset(tmp_path / "in", n_demos=10, seed=0)
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "in"), str(tmp_path / "out"), "--quiet"])
+    assert not exit_info.value.code
+    table = pq.read_table(sorted((tmp_path / "out" / "data").rglob("*.parquet")))
+    columns = [
+        np.asarray(table.column(c).to_pylist(), dtype=np.float32)
+        for c in ("pacer.phase", "pacer.weight", "pacer.action")
+    ]
+    assert digest(*columns) == "d65fdbd888bc982b"
