@@ -1,14 +1,23 @@
-"""All PACER hyperparameters in one place (paper Table 3, Algorithm 1).
+"""All curation hyperparameters in one place (paper Table 3, Algorithm 1).
 
-Every field maps to a symbol of the paper; ``docs/method.md`` has the full table.
+Each hyperparameter is declared exactly once, as a dataclass field made by :func:`param`: its default, its
+help text (which maps it to the paper's symbol), its allowed range and its command-line name. The CLI options,
+their ``--help`` text and the options table of ``docs/cli.md`` are generated from these declarations
+(:func:`iter_params`), and :func:`validate` checks every value against them, so nothing can drift.
 Choices the paper leaves open are marked "(not in the paper)".
+
+Named presets (:data:`PRESETS`) are sets of field values on top of the defaults: ``paper`` is the paper's
+math exactly (Sec. 3.2-3.5, Table 3).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import typing
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 PhaseMethod = Literal["learned", "time"]
 PhaseNorm = Literal["global", "per_demo"]
@@ -17,105 +26,311 @@ Residual = Literal["raw", "pace"]
 Tangent = Literal["auto", "state", "action"]
 NoSupport = Literal["keep", "widen"]
 
+SEED_MAX = 2**31 - 1
+"""Largest accepted seed: numpy's and torch's generators accept it, and ``seed + task`` stays in range."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An allowed numeric range, as in scikit-learn's parameter constraints (``None`` = unbounded)."""
+
+    low: float | None = None
+    high: float | None = None
+    closed: Literal["both", "left", "right", "neither"] = "both"
+
+    def __contains__(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        low_ok = self.low is None or (
+            value >= self.low if self.closed in ("both", "left") else value > self.low
+        )
+        high_ok = self.high is None or (
+            value <= self.high if self.closed in ("both", "right") else value < self.high
+        )
+        return low_ok and high_ok
+
+    def __str__(self) -> str:
+        low, high = _number(self.low), _number(self.high)
+        if self.high is None:
+            return f"{'>=' if self.closed in ('both', 'left') else '>'} {low}"
+        if self.low is None:
+            return f"{'<=' if self.closed in ('both', 'right') else '<'} {high}"
+        left = "[" if self.closed in ("both", "left") else "("
+        right = "]" if self.closed in ("both", "right") else ")"
+        return f"in {left}{low}, {high}{right}"
+
+
+def _number(value: float | None) -> str:
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
+def param(
+    default: Any,
+    help: str,
+    *,
+    interval: Interval | None = None,
+    cli: str | None = None,
+    panel: str = "engine",
+) -> Any:
+    """Declare one hyperparameter: default, help (the paper's symbol and section), range, CLI name.
+
+    ``cli`` overrides the option name derived from the field name (``tukey_c`` -> ``--tukey-c``);
+    ``panel`` groups the option in ``--help`` (``engine`` or ``phase``).
+    """
+    meta = {"help": help, "interval": interval, "cli": cli, "panel": panel}
+    if isinstance(default, type) and dataclasses.is_dataclass(default):  # a nested config: one per instance
+        return field(default_factory=default, metadata=meta)
+    return field(default=default, metadata=meta)
+
 
 @dataclass
 class PhaseConfig:
     """Section 3.2: the state-only ranking phase tau = normalise(g_psi(x))."""
 
-    method: PhaseMethod = "learned"
-    """``learned``: MLP scorer g_psi trained with the pairwise ranking loss;
-    ``time``: normalised frame index t / (T_i - 1) of each demo (see ``horizon``)."""
-    horizon: int | None = None
-    """(not in the paper) With ``method="time"``: tau = t / (horizon - 1), clipped to 1, e.g. an env's time
-    limit, so a demo that stops early (a fall) is not stretched to 1. None: each demo's own length."""
-    normalise: PhaseNorm = "global"
-    """(not in the paper) ``global`` min-max over all frames keeps partial progress of demos that stop early;
-    ``per_demo`` stretches every demo to span [0, 1]."""
-    margin: float = 1.0
-    """Ranking margin m in log(1 + exp(m - (g(x_t) - g(x_t'))))."""
-    hidden: int = 64
-    """Width of the two hidden layers of g_psi (not in the paper: "a small neural network")."""
-    steps: int = 400
-    """Adam steps of the ranking loss."""
-    pairs_per_step: int = 2048
-    """Pairs (t > t') sampled uniformly within demos per step (not in the paper: it sums all O(T^2) pairs)."""
-    lr: float = 3e-3
-    """Adam learning rate of g_psi."""
+    method: PhaseMethod = param(
+        "learned",
+        "learned: MLP scorer g_psi trained with the pairwise ranking loss (Sec. 3.2); time: the normalised "
+        "frame index t / (T_i - 1) of each demo (see --phase-horizon).",
+        panel="phase",
+    )
+    horizon: int | None = param(
+        None,
+        "(not in the paper) With --phase-method time: tau = min(t / (HORIZON - 1), 1), e.g. an env's time "
+        "limit, so a demo that stops early (a fall) is not stretched to 1. Default: each demo's own length.",
+        interval=Interval(2, None),
+        panel="phase",
+    )
+    normalise: PhaseNorm = param(
+        "global",
+        "(not in the paper) Map g_psi to tau in [0, 1]: global min-max over all frames (keeps partial "
+        "progress of demos that stop early) or per_demo (every demo spans [0, 1]).",
+        panel="phase",
+    )
+    margin: float = param(
+        1.0,
+        "Ranking margin m in log(1 + exp(m - (g(x_t) - g(x_t')))) (Sec. 3.2).",
+        interval=Interval(0, 100, "right"),
+        panel="phase",
+    )
+    hidden: int = param(
+        64,
+        "Width of the two hidden layers of g_psi (not in the paper: 'a small neural network').",
+        interval=Interval(1, 4096),
+        panel="phase",
+    )
+    steps: int = param(400, "Adam steps on the ranking loss.", interval=Interval(1, 1_000_000), panel="phase")
+    pairs_per_step: int = param(
+        2048,
+        "Pairs (t > t') sampled uniformly within demos per step (not in the paper: it sums all pairs).",
+        interval=Interval(1, 1_000_000),
+        cli="phase-pairs",
+        panel="phase",
+    )
+    lr: float = param(3e-3, "Adam learning rate of g_psi.", interval=Interval(0, 1, "right"), panel="phase")
+
+    def __post_init__(self) -> None:
+        validate(self, prefix="phase.")
 
 
 @dataclass
 class CurationConfig:
     """PACER curation hyperparameters; defaults are the paper's (Table 3) where it gives them."""
 
-    phase: PhaseConfig = field(default_factory=PhaseConfig)
-    bins: int = 96
-    """Number of equal phase bins B (Sec. 3.3)."""
-    tukey_c: float = 4.685
-    """Tukey biweight cutoff c (Sec. 3.4)."""
-    w_min: float = 0.02
-    """Trust floor w_min (Sec. 3.4)."""
-    eps: float = 1e-6
-    """epsilon in z = r / (MAD + eps) and in y / (||y|| + eps)."""
-    z_score: ZScore = "paper"
-    """``paper``: z = r / MAD (Sec. 3.4).
-    ``centred`` (not in the paper): z = max(r - median r, 0) / MAD,
-    which keeps inliers near z = 0 whatever the action dimension."""
-    residual: Residual = "raw"
-    """``raw``: r = ||a - alpha_a^(-i)||. ``pace`` (not in the paper): residuals of the action per unit of
-    phase, so that a demo that is merely faster than the others is not mistaken for a corrupted one."""
-    lambda_debias: float = 0.5
-    """lambda_debias in gamma = 1 - lambda (1 - w) (Sec. 3.5 step 1)."""
-    rho_0: float = 0.5
-    """Maximum sideways attenuation rho_0 (Sec. 3.5 step 3; not in Table 3, chosen as 0.5, see docs)."""
-    eta_0: float = 0.5
-    """Maximum speed blend eta_0 toward beta_a[b] (Sec. 3.5 step 4)."""
-    kappa: float = 0.0
-    """EMA strength: kappa_{i,t} = kappa (1 - w_t)(1 - w_{t-1}) (Sec. 3.5 step 5; the schedule is not in
-    the paper)."""
-    tangent: Tangent = "auto"
-    """Ribbon direction t_dir: ``state`` t_s, ``action`` t_a (no sideways attenuation, as the paper's
-    indicator says), or ``auto``: t_s when the action lives in the state's velocity space (same dimension
-    and actions aligned with state finite differences), else t_a."""
-    no_support: NoSupport = "keep"
-    """(not in the paper) frames of a bin that no other demo reaches: ``keep`` (w = 1, label unchanged, no
-    evidence either way) or ``widen`` (use the nearest bins that other demos do reach)."""
-    leave_one_out: bool = True
-    """(ablation switch) False: every frame is judged against the statistics of *all* demos of its bin,
-    its own included (the demo votes for itself); the paper's method is True."""
-    seed: int = 0
-    """Seed of every random choice (the phase scorer's init and pair sampling)."""
+    phase: PhaseConfig = param(PhaseConfig, "The phase scorer (Sec. 3.2).")
+    bins: int = param(96, "Number of equal phase bins B (Sec. 3.3).", interval=Interval(1, 100_000))
+    tukey_c: float = param(
+        4.685,
+        "Tukey biweight cutoff c: w = (1 - (z/c)^2)^2 for z <= c, else 0 (Sec. 3.4).",
+        interval=Interval(0, 1000, "right"),
+    )
+    w_min: float = param(0.02, "Trust floor w_min: w <- max(w, w_min) (Sec. 3.4).", interval=Interval(0, 1))
+    eps: float = param(
+        1e-6, "epsilon in z = r / (MAD + eps) and y / (||y|| + eps).", interval=Interval(0, 1, "right")
+    )
+    z_score: ZScore = param(
+        "paper",
+        "paper: z = r / MAD (Sec. 3.4); centred (not in the paper): z = max(r - median r, 0) / MAD, keeping "
+        "inliers near z = 0 whatever the action dimension.",
+    )
+    residual: Residual = param(
+        "raw",
+        "raw: r = ||a - alpha_a^(-i)[b]|| (Sec. 3.4); pace (not in the paper): the residual of the action "
+        "per unit of phase, so that a demo that is merely faster than the others is not flagged.",
+    )
+    lambda_debias: float = param(
+        0.5,
+        "lambda_debias in gamma = 1 - lambda_debias (1 - w): pull toward the LOO anchor alpha_a^(-i)[b] "
+        "(Sec. 3.5 step 1).",
+        interval=Interval(0, 1),
+    )
+    rho_0: float = param(
+        0.5,
+        "rho_0: maximum sideways attenuation rho = rho_0 (1 - w) off the ribbon tangent (Sec. 3.5 step 3; "
+        "not in Table 3).",
+        interval=Interval(0, 1),
+    )
+    eta_0: float = param(
+        0.5,
+        "eta_0: maximum blend eta = eta_0 (1 - w) of the speed toward beta_a[b] (Sec. 3.5 step 4).",
+        interval=Interval(0, 1),
+    )
+    kappa: float = param(
+        0.0,
+        "kappa: EMA strength kappa_t = kappa (1 - w_t)(1 - w_{t-1}) of the temporal smoothing (Sec. 3.5 "
+        "step 5; the schedule is not in the paper; 0 = off).",
+        interval=Interval(0, 1, "left"),
+    )
+    tangent: Tangent = param(
+        "auto",
+        "Ribbon direction t_dir (Sec. 3.5 step 2): state t_s, action t_a (no sideways attenuation, as the "
+        "paper's indicator says), or auto (t_s when the actions are state velocities).",
+    )
+    no_support: NoSupport = param(
+        "keep",
+        "(not in the paper) Frames in a bin that no other demo reaches: keep (w = 1, label unchanged, no "
+        "evidence either way) or widen (use the nearest bins that other demos reach).",
+        cli="no-support-bins",
+    )
+    leave_one_out: bool = param(
+        True,
+        "Judge each frame against the other demos only (I_b^(-i), Sec. 3.4); --no-leave-one-out is the "
+        "ablation where a demo votes for itself.",
+    )
+    seed: int = param(
+        0,
+        "Seed of every random choice (the phase scorer's init and pair sampling).",
+        interval=Interval(0, SEED_MAX),
+    )
 
     def __post_init__(self) -> None:
         if isinstance(self.phase, dict):
             self.phase = PhaseConfig(**self.phase)
-        checks = [
-            (self.bins >= 1, "bins must be >= 1"),
-            (self.tukey_c > 0, "tukey_c must be > 0"),
-            (0.0 <= self.w_min <= 1.0, "w_min must be in [0, 1]"),
-            (self.eps > 0, "eps must be > 0"),
-            (0.0 <= self.lambda_debias <= 1.0, "lambda_debias must be in [0, 1]"),
-            (0.0 <= self.rho_0 <= 1.0, "rho_0 must be in [0, 1]"),
-            (0.0 <= self.eta_0 <= 1.0, "eta_0 must be in [0, 1]"),
-            (0.0 <= self.kappa < 1.0, "kappa must be in [0, 1)"),
-            (self.phase.steps >= 0, "phase.steps must be >= 0"),
-            (self.phase.margin > 0, "phase.margin must be > 0"),
-            (self.phase.horizon is None or self.phase.horizon >= 2, "phase.horizon must be >= 2 frames"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"invalid CurationConfig: {message}")
-        for name, allowed in [
-            ("z_score", ZScore),
-            ("residual", Residual),
-            ("tangent", Tangent),
-            ("no_support", NoSupport),
-        ]:
-            if getattr(self, name) not in allowed.__args__:
-                raise ValueError(f"invalid CurationConfig: {name} must be one of {allowed.__args__}")
-        if self.phase.method not in PhaseMethod.__args__ or self.phase.normalise not in PhaseNorm.__args__:
-            raise ValueError(
-                "invalid CurationConfig: phase.method must be learned|time, phase.normalise global|per_demo"
-            )
+        validate(self)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> CurationConfig:
+        """The inverse of :meth:`to_dict` (e.g. curation.json's ``hyperparameters``); unknown keys fail."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown curation hyperparameters {unknown}; known: {sorted(known)}")
+        return cls(**values)
+
+    @classmethod
+    def from_preset(cls, preset: str = "default", **overrides: Any) -> CurationConfig:
+        """The named preset (:data:`PRESETS`) with ``overrides`` on top (``phase`` may be a dict)."""
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+        values = _merge(PRESETS[preset], overrides)
+        return cls(**values)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "paper": {
+        "z_score": "paper",
+        "residual": "raw",
+        "tangent": "auto",
+        "no_support": "keep",
+        "leave_one_out": True,
+        "phase": {"method": "learned", "normalise": "global"},
+    },
+}
+"""Named sets of field values applied on top of the dataclass defaults (``--preset``). ``paper`` is the
+paper's math (Sec. 3.2-3.5 with Table 3's constants); ``default`` is what the dataclass defaults say."""
+
+
+def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    merged = {k: dict(v) if isinstance(v, dict) else v for k, v in base.items()}
+    for key, value in overrides.items():
+        if key == "phase" and isinstance(value, PhaseConfig):
+            value = dataclasses.asdict(value)
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key].update(value)
+        else:
+            merged[key] = value
+    return merged
+
+
+# ----------------------------------------------------------------------------------- declarations, checks
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared hyperparameter as the CLI and the docs see it."""
+
+    path: str  # "bins", "phase.steps"
+    option: str  # "--bins", "--phase-steps"
+    type: Any  # the field's annotation, resolved (int, float, bool, Literal[...], int | None)
+    default: Any
+    help: str
+    interval: Interval | None
+    panel: str
+
+    @property
+    def choices(self) -> tuple[str, ...] | None:
+        return typing.get_args(self.type) if typing.get_origin(self.type) is Literal else None
+
+
+def iter_params(cls: type = CurationConfig, prefix: str = "") -> Iterator[ParamSpec]:
+    """Every leaf hyperparameter of ``cls`` (nested configs as ``phase.*``), in declaration order."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        if dataclasses.is_dataclass(kind):
+            yield from iter_params(kind, f"{prefix}{f.name}.")
+            continue
+        yield ParamSpec(
+            f"{prefix}{f.name}",
+            _option_name(f, prefix),
+            kind,
+            f.default,
+            f.metadata["help"],
+            f.metadata["interval"],
+            f.metadata["panel"],
+        )
+
+
+def _option_name(f: dataclasses.Field, prefix: str) -> str:
+    return "--" + (f.metadata.get("cli") or f"{prefix}{f.name}".replace(".", "-").replace("_", "-"))
+
+
+def _type_ok(value: Any, kind: Any) -> bool:
+    if kind is bool:
+        return isinstance(value, bool)
+    if kind is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if typing.get_origin(kind) is Literal:
+        return value in typing.get_args(kind)
+    args = typing.get_args(kind)  # Optional[int] and friends
+    if type(None) in args:
+        return value is None or any(_type_ok(value, a) for a in args if a is not type(None))
+    return isinstance(value, kind)
+
+
+_TYPE_WORDS = {int: "an integer", float: "a number", bool: "true or false", int | None: "an integer"}
+
+
+def validate(config: Any, prefix: str = "") -> None:
+    """Check every declared field of a config dataclass against its type and interval.
+
+    Raises ValueError with one line naming the option, the value, what is allowed, and the field.
+    """
+    hints = typing.get_type_hints(type(config))
+    for f in dataclasses.fields(config):
+        kind, value = hints[f.name], getattr(config, f.name)
+        if dataclasses.is_dataclass(kind):
+            continue  # validated by its own __post_init__
+        option = _option_name(f, prefix)
+        if not _type_ok(value, kind):
+            choices = typing.get_args(kind) if typing.get_origin(kind) is Literal else None
+            allowed = f"one of {', '.join(choices)}" if choices else _TYPE_WORDS.get(kind, str(kind))
+            raise ValueError(f"{option} {value!r} is not allowed: must be {allowed} ({prefix}{f.name})")
+        interval = f.metadata.get("interval")
+        if interval is not None and value is not None and value not in interval:
+            raise ValueError(f"{option} {value!r} is out of range: must be {interval} ({prefix}{f.name})")
