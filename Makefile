@@ -1,4 +1,6 @@
-# Two entry points (see README): `make demo` runs the main job, `make test` runs the test suite.
+# Two entry points (see README): `make demo` runs the main job, `make test-all` runs the whole test suite
+# (what CI runs); `make test` is the fast tier (no `slow` tests), `make lint` ruff + mypy, `make docs` the
+# generated parts of docs/.
 # Both create the virtual environment (Python 3.12, editable installs) on first use.
 VENV    := .venv
 PY      := $(VENV)/bin/python
@@ -8,7 +10,7 @@ export HF_HUB_OFFLINE := 1
 export HF_DATASETS_OFFLINE := 1
 export WANDB_MODE := offline
 
-.PHONY: install demo test lint
+.PHONY: install demo test test-all lint docs
 
 install: $(STAMP)
 
@@ -24,7 +26,15 @@ demo: $(STAMP)
 	$(VENV)/bin/pacer-curate demo
 
 test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check pacer_curate tests
+	$(VENV)/bin/mypy
+
+docs: $(STAMP)
+	$(PY) -m pacer_curate.docs

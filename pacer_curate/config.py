@@ -19,8 +19,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-PhaseMethod = Literal["learned", "time"]
-PhaseNorm = Literal["global", "per_demo"]
+PhaseMethod = Literal["auto", "learned", "time", "aligned", "cyclic"]
+PhaseNorm = Literal["global", "per_demo", "quantile"]
 ZScore = Literal["paper", "centred"]
 Residual = Literal["raw", "pace"]
 Tangent = Literal["auto", "state", "action"]
@@ -61,7 +61,7 @@ class Interval:
 
 
 def _number(value: float | None) -> str:
-    return str(value) if isinstance(value, int) else f"{value:g}"
+    return str(value) if isinstance(value, int | None) else f"{value:g}"
 
 
 def param(
@@ -88,9 +88,12 @@ class PhaseConfig:
     """Section 3.2: the state-only ranking phase tau = normalise(g_psi(x))."""
 
     method: PhaseMethod = param(
-        "learned",
+        "auto",
         "learned: MLP scorer g_psi trained with the pairwise ranking loss (Sec. 3.2); time: the normalised "
-        "frame index t / (T_i - 1) of each demo (see --phase-horizon).",
+        "frame index t / (T_i - 1) of each demo (see --phase-horizon); (not in the paper:) aligned: dynamic "
+        "time warping of every demo to a reference demo, for demos that return home or loop; cyclic: the "
+        "cycle fraction of the state's dominant oscillation, for periodic tasks; auto: learned when its "
+        "quality report is ok (monotone, spread), else a renormalisation, cyclic or aligned (docs/phase.md).",
         panel="phase",
     )
     horizon: int | None = param(
@@ -103,7 +106,8 @@ class PhaseConfig:
     normalise: PhaseNorm = param(
         "global",
         "(not in the paper) Map g_psi to tau in [0, 1]: global min-max over all frames (keeps partial "
-        "progress of demos that stop early) or per_demo (every demo spans [0, 1]).",
+        "progress of demos that stop early), per_demo (every demo spans [0, 1]) or quantile (global, between "
+        "the --phase-quantile quantiles, clipped: not stretched by a few outlying frames).",
         panel="phase",
     )
     margin: float = param(
@@ -127,6 +131,35 @@ class PhaseConfig:
         panel="phase",
     )
     lr: float = param(3e-3, "Adam learning rate of g_psi.", interval=Interval(0, 1, "right"), panel="phase")
+    early_stop: float = param(
+        0.0,
+        "(not in the paper) Stop the ranking loss early once the loss on held-out pairs improves by less "
+        "than this fraction over 25 steps (at most --phase-steps); 0 = off, every step runs.",
+        interval=Interval(0, 1, "left"),
+        panel="phase",
+    )
+    quantile: float = param(
+        0.01,
+        "(not in the paper) With --phase-normalise quantile: tau = 0 and 1 at this and 1 - this quantile of "
+        "g_psi over all frames.",
+        interval=Interval(0, 0.5, "left"),
+        panel="phase",
+    )
+    min_tau: float = param(
+        0.9,
+        "(not in the paper) Phase quality: a phase is monotone when the median per-episode Kendall tau "
+        "against the frame index is at least this (and at most 20% of episodes fall below it); auto keeps "
+        "the learned phase only then.",
+        interval=Interval(-1, 1),
+        panel="phase",
+    )
+    min_span: float = param(
+        0.8,
+        "(not in the paper) Phase quality: a phase is spread when typical demos span at least this share "
+        "of the bins; auto keeps the learned phase only then.",
+        interval=Interval(0, 1),
+        panel="phase",
+    )
 
     def __post_init__(self) -> None:
         validate(self, prefix="phase.")
@@ -270,6 +303,10 @@ class ParamSpec:
     interval: Interval | None
     panel: str
 
+    def describe(self) -> str:
+        """The help text with the allowed range, as ``--help`` and docs/cli.md show it."""
+        return self.help + (f" Allowed: {self.interval}." if self.interval is not None else "")
+
     @property
     def choices(self) -> tuple[str, ...] | None:
         return typing.get_args(self.type) if typing.get_origin(self.type) is Literal else None
@@ -280,7 +317,7 @@ def iter_params(cls: type = CurationConfig, prefix: str = "") -> Iterator[ParamS
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         kind = hints[f.name]
-        if dataclasses.is_dataclass(kind):
+        if isinstance(kind, type) and dataclasses.is_dataclass(kind):
             yield from iter_params(kind, f"{prefix}{f.name}.")
             continue
         yield ParamSpec(
@@ -334,3 +371,15 @@ def validate(config: Any, prefix: str = "") -> None:
         interval = f.metadata.get("interval")
         if interval is not None and value is not None and value not in interval:
             raise ValueError(f"{option} {value!r} is out of range: must be {interval} ({prefix}{f.name})")
+
+
+def options_markdown() -> str:
+    """The hyperparameter table of docs/cli.md, generated from the declarations (``make docs``)."""
+    rows = ["| option | field = default | meaning |", "|---|---|---|"]
+    for spec in iter_params():
+        option = f"{spec.option}/--no-{spec.option[2:]}" if spec.type is bool else spec.option
+        if spec.choices:
+            option += " " + "\\|".join(spec.choices)
+        meaning = spec.describe().replace("|", "\\|")
+        rows.append(f"| `{option}` | `{spec.path}` = `{spec.default!r}` | {meaning} |")
+    return "\n".join(rows) + "\n"

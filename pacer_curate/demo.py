@@ -2,18 +2,20 @@
 
 Builds a LeRobot v3.0 dataset with ``LeRobotDataset.create`` from :func:`pacer_curate.synthetic.make_demos`
 (pace variability plus planted biased segments, paper Sec. 4) with the ground-truth column
-``ground_truth.corrupted``, curates it with :func:`pacer_curate.cli.curate_dataset` and returns the run
-record, whose ``detection`` entry compares the low-trust frames with the planted corruptions.
+``ground_truth.corrupted``, curates it with :func:`pacer_curate.curate_dataset` and returns the
+report, whose ``detection`` entry compares the low-trust frames with the planted corruptions.
 """
 
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from pacer_curate.config import CurationConfig
+from pacer_curate.curation import CurationReport, curate_dataset
 
 DEMO_MARKER = ".pacer-demo"
 """File marking a folder as created by the demo (only such folders are replaced on a rerun)."""
@@ -76,21 +78,19 @@ def run_demo(
     *,
     n_demos: int = 10,
     seed: int = 0,
-    quiet: bool = False,
-    as_json: bool = False,
     config: CurationConfig | None = None,
+    log: Callable[[str], None] | None = None,
+    progress: bool = False,
     **demo_kwargs,
-) -> dict:
-    """Build ``out/raw``, curate it into ``out/curated`` and return the run record (with ``detection``).
+) -> CurationReport:
+    """Build ``out/raw``, curate it into ``out/curated`` and return the report (with ``detection``).
 
-    ``config`` defaults to the paper's hyperparameters with ``seed``; ``demo_kwargs`` go to ``make_demos``.
+    ``config`` defaults to ``CurationConfig(seed=seed)``; ``demo_kwargs`` go to ``make_demos``.
     """
-    from pacer_curate.cli import run_and_report
-
     if n_demos < 2:
         raise ValueError(f"--episodes {n_demos}: PACER's leave-one-out consensus needs >= 2 demonstrations")
     out = Path(out)
     _prepare(out)
     raw = build_demo_dataset(out / "raw", n_demos=n_demos, seed=seed, **demo_kwargs)
     config = config or CurationConfig(seed=seed)
-    return run_and_report(raw, out / "curated", config, quiet=quiet, as_json=as_json)
+    return curate_dataset(raw, out / "curated", config, log=log, progress=progress)

@@ -22,7 +22,7 @@ from _cli_utils import (
 )
 
 from pacer_curate import dataset_io
-from pacer_curate.cli import OPTION_FIELDS, curate_app
+from pacer_curate.cli import curate_app
 from pacer_curate.config import CurationConfig
 
 NEW = ("pacer.phase", "pacer.weight", "pacer.action")
@@ -360,17 +360,86 @@ def test_repo_ids_default_to_hf_lerobot_home(base_in, tmp_path, monkeypatch):
     assert (tmp_path / "me" / "curated" / "meta" / "pacer" / "curation.json").is_file()
 
 
-def test_every_engine_hyperparameter_is_an_option_with_the_paper_default():
+OLD_OPTIONS = {  # every engine option of the CLI before the redesign (issue 15), with its default then
+    "--bins": 96, "--tukey-c": 4.685, "--w-min": 0.02, "--eps": 1e-6, "--z-score": "paper", "--residual": "raw",
+    "--lambda-debias": 0.5, "--rho-0": 0.5, "--eta-0": 0.5, "--kappa": 0.0, "--tangent": "auto",
+    "--no-support-bins": "keep", "--leave-one-out": True, "--seed": 0, "--phase-method": "learned",
+    "--phase-normalise": "global", "--phase-horizon": None, "--phase-margin": 1.0, "--phase-hidden": 64,
+    "--phase-steps": 400, "--phase-pairs": 2048, "--phase-lr": 3e-3,
+}  # fmt: skip
+
+
+def _command_options() -> dict[str, object]:
     import typer.main
 
-    params = {p.name: p for p in typer.main.get_command(curate_app).params}
+    return {p.opts[0]: p for p in typer.main.get_command(curate_app).params if p.opts}
+
+
+def test_every_declared_hyperparameter_is_an_option_with_its_declared_default():
+    from pacer_curate.config import iter_params
+
+    options = _command_options()
+    specs = list(iter_params())
+    for spec in specs:
+        assert spec.option in options, spec.path
+        assert options[spec.option].default == spec.default, spec.path
     defaults = CurationConfig().to_dict()
-    for field_name, param in OPTION_FIELDS.items():
-        section, _, attr = field_name.rpartition(".")
-        expected = defaults[section][attr] if section else defaults[attr]
-        assert params[param].default == expected, field_name
-    n_fields = len(defaults) - 1 + len(defaults["phase"])  # 'phase' itself is a nested config
-    assert len(OPTION_FIELDS) == n_fields
+    assert len(specs) == len(defaults) - 1 + len(defaults["phase"])  # 'phase' itself is a nested config
+
+
+def test_every_option_of_the_old_cli_keeps_its_name_and_paper_default():
+    options = _command_options()
+    paper = CurationConfig.from_preset("paper")
+    from pacer_curate.config import iter_params
+
+    by_option = {spec.option: spec.path for spec in iter_params()}
+    for option, default in OLD_OPTIONS.items():
+        assert option in options, option
+        head, _, leaf = by_option[option].rpartition(".")
+        assert getattr(getattr(paper, head) if head else paper, leaf) == default, option
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--bins", "0"], "--bins"),
+        (["--tukey-c", "inf"], "--tukey-c"),
+        (["--phase-steps", "0"], "--phase-steps"),
+        (["--phase-pairs", "0"], "--phase-pairs"),
+        (["--phase-hidden", "0"], "--phase-hidden"),
+        (["--phase-lr", "1e6"], "--phase-lr"),
+        (["--seed", "-1"], "--seed"),
+        (["--seed", str(2**70)], "--seed"),
+        (["--kappa", "1"], "--kappa"),
+        (["--preset", "nope"], "--preset"),
+    ],
+)
+def test_degenerate_option_values_are_refused_naming_the_option(base_in, tmp_path, capsys, args, option):
+    assert run_cli([base_in, tmp_path / "out", *args, "--quiet"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and option in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_preset_paper_and_explicit_options_compose(base_in, tmp_path):
+    out = tmp_path / "out"
+    assert run_cli([base_in, out, *FAST, "--preset", "paper", "--z-score", "centred"]) == 0
+    hyper = curation_record(out)["hyperparameters"]
+    assert hyper["z_score"] == "centred" and hyper["bins"] == 12 and hyper["phase"]["steps"] == 30
+    again = tmp_path / "again"
+    assert run_cli([base_in, again, "--config", out / "meta" / "pacer" / "curation.json", "--quiet"]) == 0
+    assert curation_record(again)["hyperparameters"] == hyper
+    assert data_table(again).column("pacer.weight").equals(data_table(out).column("pacer.weight"))
+
+
+def test_docs_cli_options_table_is_generated_from_the_declarations():
+    from pathlib import Path
+
+    from pacer_curate.config import options_markdown
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
+    begin, end = "<!-- options:begin (make docs) -->\n", "<!-- options:end -->"
+    assert doc[doc.index(begin) + len(begin) : doc.index(end)] == options_markdown(), "run `make docs`"
 
 
 def test_help_explains_commands_and_paper_symbols(capsys):

@@ -15,13 +15,12 @@ from pacer_curate.demo import DEMO_MARKER, run_demo
 SMALL = dict(
     n_demos=4,
     frames=(30, 45),
-    quiet=True,
     config=CurationConfig(phase=PhaseConfig(steps=30, pairs_per_step=256), bins=12),
 )
 
 
 def test_demo_curates_the_synthetic_dataset_and_scores_detection(tmp_path):
-    record = run_demo(tmp_path / "demo", **SMALL)
+    record = run_demo(tmp_path / "demo", **SMALL).record
     raw, curated = tmp_path / "demo" / "raw", tmp_path / "demo" / "curated"
     truth = data_table(raw).column("ground_truth.corrupted").to_numpy()
     assert 0 < truth.mean() < 0.5  # both classes present: planted segments are short

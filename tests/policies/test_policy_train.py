@@ -49,7 +49,7 @@ def work(tmp_path_factory):
     }
     # the real pipeline: pacer-curate's own curation of the raw dataset (issue 3's CLI function)
     try:
-        from pacer_curate.cli import curate_dataset
+        from pacer_curate import curate_dataset
 
         curate_dataset(roots["raw"], work / "pacer_curate_out")
         roots["pacer_curate_out"], curate_error = work / "pacer_curate_out", ""

@@ -1,0 +1,270 @@
+"""The dataset-level step: read a LeRobot dataset -> curate it (Algorithm 1) -> write a new one.
+
+:func:`curate_dataset` is the public library entry point (``pacer_curate.curate_dataset``) and what the
+``pacer-curate IN OUT`` command calls; the CLI only parses options and renders the result. Reading and
+writing are :mod:`pacer_curate.dataset_io`; the method on arrays is :func:`pacer_curate.pipeline.curate`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pacer_curate import __version__
+from pacer_curate.config import CurationConfig
+from pacer_curate.dataset_io import DatasetError
+from pacer_curate.schema import (
+    ACTION,
+    CORRUPTED,
+    CURATION_PATH,
+    LOW_TRUST,
+    PHASE,
+    RAW,
+    RIBBON_PATH,
+    STATE,
+    TARGET,
+    WEIGHT,
+)
+
+
+class CurationError(DatasetError):
+    """A one-line user error raised while curating."""
+
+
+@dataclass
+class CurationReport:
+    """What one curation did: the run record written to ``meta/pacer/curation.json``, as a dict.
+
+    The record's keys are a public contract (docs/CONTRACT.md): ``input``, ``output``, ``hyperparameters``,
+    ``summary``, ``episodes``, ``warnings``, ``timings_s`` and, for datasets with a ground-truth column,
+    ``detection``.
+    """
+
+    record: dict[str, Any]
+
+    @property
+    def output(self) -> Path:
+        return Path(self.record["output"]["path"])
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return self.record["summary"]
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.record["warnings"]
+
+    @property
+    def detection(self) -> dict[str, float] | None:
+        return self.record.get("detection")
+
+    def to_json(self) -> str:
+        return json.dumps(self.record, indent=2, default=_jsonable)
+
+
+def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray | None) -> list[dict]:
+    """Per episode: frames, mean trust w and the fraction of frames with w < LOW_TRUST."""
+    episodes, inverse, frames = np.unique(episode, return_inverse=True, return_counts=True)
+    mean_w = np.bincount(inverse, weights=weight) / frames
+    low = np.bincount(inverse, weights=(weight < LOW_TRUST).astype(np.float64)) / frames
+    first = np.unique(inverse, return_index=True)[1]
+    rows = []
+    for k, e in enumerate(episodes):
+        row = {
+            "episode_index": int(e),
+            "frames": int(frames[k]),
+            "mean_weight": float(mean_w[k]),
+            "frac_low_weight": float(low[k]),
+        }
+        if task is not None:
+            row["task_index"] = int(task[first[k]])
+        rows.append(row)
+    return rows
+
+
+def _check_episodes(src, episode: np.ndarray) -> None:
+    """One-line errors for zero-length episodes, a single episode, and metadata/data mismatches."""
+    lengths = np.asarray(src.episodes.column("length").to_pylist())
+    ids = np.asarray(src.episodes.column("episode_index").to_pylist())
+    if (lengths == 0).any():
+        bad = ids[lengths == 0].tolist()
+        raise CurationError(
+            f"episodes {bad} have zero frames; delete them (lerobot-edit-dataset --operation.type "
+            "delete_episodes) and retry"
+        )
+    present = np.unique(episode)
+    missing = sorted(set(ids.tolist()) - set(present.tolist()))
+    if missing:
+        raise CurationError(f"episodes {missing[:5]} are in meta/episodes but have no frames in data/")
+    if present.size < 2:
+        raise CurationError(
+            f"{src.root} has {present.size} episode; PACER's leave-one-out consensus needs >= 2 demos"
+        )
+
+
+def _check_finite(role: str, key: str, values: np.ndarray, episode: np.ndarray) -> None:
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise CurationError(
+            f"{role} '{key}' has {int(bad.sum())} frames with NaN/inf values (first in episode "
+            f"{int(episode[first])}); clean or drop them, or pick another --{role}-key"
+        )
+
+
+def curate_dataset(
+    input: str | Path,
+    output: str | Path,
+    config: CurationConfig | None = None,
+    *,
+    state_key: str = STATE,
+    action_key: str = ACTION,
+    replace_action: bool = False,
+    pool_tasks: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> CurationReport:
+    """Curate the LeRobot dataset at ``input`` into a new LeRobot v3.0 dataset at ``output``.
+
+    Args:
+        input: IN's dataset folder (v3.0 or v2.1 layout; videos are not needed). It is only read.
+        output: the folder to create. It appears atomically: written to a temporary folder beside it and
+            renamed into place at the end, so an error or an interrupt leaves no partial OUT.
+        config: hyperparameters (default: ``CurationConfig()``).
+        state_key, action_key: the features used as state x and action a.
+        replace_action: write y* into the action column and keep the original as ``pacer.action_raw``.
+        pool_tasks: one consensus over all tasks instead of one per ``task_index``.
+        overwrite: replace an existing OUT, only once the new one is complete.
+        progress: progress bars on long stages.
+        log: called with one-line status messages (warnings start with ``"warning: "``).
+
+    Returns:
+        A :class:`CurationReport` holding the run record (also written to ``meta/pacer/curation.json``).
+
+    Raises:
+        DatasetError: bad input or output location, with a one-line message naming the problem and the fix.
+    """
+    from pacer_curate import dataset_io as io
+    from pacer_curate.metrics import detection_metrics
+    from pacer_curate.pipeline import curate
+
+    config = config or CurationConfig()
+    log = log or (lambda message: None)
+    t_start = time.perf_counter()
+    in_path, out_path = Path(input), Path(output)
+    io.detect_version(in_path)
+    io.check_output_location(in_path, out_path, overwrite=overwrite)
+    src = io.read_dataset(in_path)
+    log(f"read {src.root} (LeRobot {src.version}): {src.num_episodes} episodes, {src.num_frames} frames")
+    if src.version != io.V30:
+        log(f"input is LeRobot {src.version}: OUT is written in the v3.0 layout")
+    if RAW in src.features:
+        raise CurationError(
+            f"{in_path} was curated with --replace-action (it has '{RAW}'); curate the original dataset"
+        )
+    for key in (PHASE, WEIGHT, TARGET):
+        if key in src.features:
+            log(f"warning: input already has '{key}'; it is recomputed and replaced")
+    state = src.vector(state_key, "state")
+    action = src.vector(action_key, "action")
+    episode = src.column_numpy("episode_index").astype(np.int64)
+    frame_index = src.column_numpy("frame_index").astype(np.int64)
+    task = src.column_numpy("task_index").astype(np.int64) if "task_index" in src.table.column_names else None
+    _check_episodes(src, episode)
+    _check_finite("state", state_key, state, episode)
+    _check_finite("action", action_key, action, episode)
+    t_read = time.perf_counter() - t_start
+
+    group = None if pool_tasks or task is None else task
+    n_tasks = 1 if group is None else int(np.unique(group).size)
+    log(f"curating {'pooled' if group is None else f'{n_tasks} task(s) separately'} (seed {config.seed})")
+    try:
+        res = curate(
+            state, action, episode, config=config, group=group, frame_index=frame_index, progress=progress
+        )
+    except ValueError as err:
+        raise CurationError(str(err)) from err
+    for message in res.warnings:
+        log(f"warning: {message}")
+
+    action_ft = src.features[action_key]
+    target_ft = {"dtype": "float32", "shape": list(action_ft["shape"]), "names": action_ft.get("names")}
+    scalar_ft = {"dtype": "float32", "shape": [1], "names": None}
+    columns = {
+        PHASE: io.NewFeature(res.phase, scalar_ft),
+        WEIGHT: io.NewFeature(res.weight, scalar_ft),
+        TARGET: io.NewFeature(res.target, target_ft),
+    }
+    if replace_action:
+        columns[RAW] = io.NewFeature(action, dict(action_ft))
+        columns[action_key] = io.NewFeature(res.target, dict(action_ft))
+
+    summaries = episode_summaries(res.weight, episode, task)
+    record: dict[str, Any] = {
+        "tool": {"name": "pacer-curate", "version": __version__},
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "input": {
+            "path": str(in_path.resolve()),
+            "codebase_version": src.version,
+            "fingerprint_sha256": io.fingerprint(in_path),
+            "episodes": src.num_episodes,
+            "frames": src.num_frames,
+            "tasks": src.tasks.num_rows,
+        },
+        "output": {"path": str(out_path.resolve()), "codebase_version": io.V30},
+        "state_key": state_key,
+        "action_key": action_key,
+        "replace_action": replace_action,
+        "pool_tasks": pool_tasks or task is None,
+        "seed": config.seed,
+        "hyperparameters": config.to_dict(),
+        "tangent": {str(g): t for g, t in res.tangent.items()},
+        "summary": {
+            "episodes": len(summaries),
+            "frames": int(len(episode)),
+            "mean_weight": float(res.weight.mean()),
+            "frac_low_weight": float((res.weight < LOW_TRUST).mean()),
+            "low_weight_threshold": LOW_TRUST,
+            "frames_without_support": int((res.support == 0).sum()),
+        },
+        "warnings": list(res.warnings),
+        "episodes": summaries,
+    }
+    if CORRUPTED in src.table.column_names:
+        truth = src.vector(CORRUPTED, "ground-truth")[:, 0] > 0.5
+        record["detection"] = detection_metrics(res.weight, truth, threshold=LOW_TRUST)
+
+    t_write = time.perf_counter()
+    with io.atomic_directory(out_path, overwrite=overwrite) as tmp:
+        (tmp / CURATION_PATH).parent.mkdir(parents=True)
+        res.ribbon_frame().to_parquet(tmp / RIBBON_PATH, index=False)
+        written = io.write_curated(src, tmp, columns, progress=progress)
+        record["videos"] = written["videos"]
+        record["timings_s"] = {
+            "read": t_read,
+            **res.timings,
+            "write": time.perf_counter() - t_write,
+            "total": time.perf_counter() - t_start,
+        }
+        (tmp / CURATION_PATH).write_text(json.dumps(record, indent=2, default=_jsonable))
+    for missing in written["videos"]["missing"]:
+        log(
+            f"warning: video {missing} is missing in the input; OUT declares it without the file (copy it in)"
+        )
+    return CurationReport(record)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
