@@ -7,12 +7,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pacer_curate.config import CurationConfig, PhaseConfig
+from pacer_curate.phase import phase_rate
 from pacer_curate.pipeline import curate
 
 
-def reference_curation(state, action, episode, bins, cfg: CurationConfig, tangent: str):
-    """Per frame: collect the other demos' frames of the same bin and apply the paper's formulas."""
+def reference_curation(state, action, episode, bins, cfg: CurationConfig, tangent: str, phase=None):
+    """Per frame: collect the other demos' frames of the same bin and apply the paper's formulas.
+
+    Also covers the options around them: ``residual="pace"`` (actions per unit of phase, ``phase`` given),
+    ``leave_one_out=False`` (the bin's frames, own demo included), ``no_support="widen"`` (the nearest bins
+    that other demos reach) and the EMA of step 5 (``kappa > 0``), each written out frame by frame.
+    """
     n, d = action.shape
+    pace = np.ones(n)
+    if cfg.residual == "pace":
+        rate = phase_rate(phase, episode)
+        pace = rate / np.median(rate)
+    action = action / pace[:, None]
     weight, target, anchor_of = np.ones(n), action.copy(), action.copy()
     # ribbon over all demos, for tangents and beta_a
     alpha_a = np.full((cfg.bins, d), np.nan)
@@ -43,7 +54,13 @@ def reference_curation(state, action, episode, bins, cfg: CurationConfig, tangen
         return diff / norm if norm > 1e-12 else np.zeros_like(diff)
 
     for k in range(n):
-        others = [j for j in range(n) if bins[j] == bins[k] and episode[j] != episode[k]]
+        if cfg.leave_one_out:
+            others = [j for j in range(n) if bins[j] == bins[k] and episode[j] != episode[k]]
+        else:
+            others = [j for j in range(n) if bins[j] == bins[k]]
+        if not others and cfg.no_support == "widen":
+            gap = min(abs(bins[j] - bins[k]) for j in range(n) if episode[j] != episode[k])
+            others = [j for j in range(n) if episode[j] != episode[k] and abs(bins[j] - bins[k]) == gap]
         if not others:
             continue  # documented: no evidence, w = 1 and the label is kept
         anchor = np.median(action[others], axis=0)
@@ -70,6 +87,14 @@ def reference_curation(state, action, episode, bins, cfg: CurationConfig, tangen
         norm2 = np.linalg.norm(y2)
         s = (1 - eta) * norm2 + eta * beta_a[b]
         target[k] = s * y2 / norm2 if norm2 > 0 else y2
+    target *= pace[:, None]
+    if cfg.kappa > 0:  # step 5, one frame after the other
+        smooth = target.copy()
+        for k in range(1, n):
+            if episode[k] == episode[k - 1]:
+                kappa_t = cfg.kappa * (1 - weight[k]) * (1 - weight[k - 1])
+                smooth[k] = (1 - kappa_t) * target[k] + kappa_t * smooth[k - 1]
+        target = smooth
     return weight, target
 
 
@@ -86,16 +111,24 @@ def demo_sets(draw):
     state = np.cumsum(rng.normal(size=(n, d_x)), axis=0)
     action = rng.normal(size=(n, d_a)) + (rng.random((n, 1)) < 0.1) * 5.0
     episode = np.repeat(np.arange(n_demos), lengths)
-    return state, action, episode, draw(st.integers(1, 12)), draw(st.sampled_from(["paper", "centred"]))
+    options = dict(
+        bins=draw(st.integers(1, 12)),
+        z_score=draw(st.sampled_from(["paper", "centred"])),
+        residual=draw(st.sampled_from(["raw", "pace"])),
+        kappa=draw(st.sampled_from([0.0, 0.6])),
+        leave_one_out=draw(st.booleans()),
+        no_support=draw(st.sampled_from(["keep", "widen"])),
+    )
+    return state, action, episode, options
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(demo_sets())
 def test_loo_weights_and_targets_match_per_frame_reference(data):
-    state, action, episode, bins, z_score = data
-    cfg = CurationConfig(bins=bins, z_score=z_score, phase=PhaseConfig(method="time"))
+    state, action, episode, options = data
+    cfg = CurationConfig.from_preset("paper", **options, phase=dict(method="time"))
     res = curate(state, action, episode, cfg)
-    weight, target = reference_curation(state, action, episode, res.bin, cfg, res.tangent[-1])
+    weight, target = reference_curation(state, action, episode, res.bin, cfg, res.tangent[-1], res.phase)
     np.testing.assert_allclose(res.weight, weight, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(res.target, target, rtol=1e-9, atol=1e-9)
     assert res.weight.min() >= cfg.w_min and res.weight.max() <= 1.0
