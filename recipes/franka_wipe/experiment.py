@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from .demos import DemoConfig, generate_demos, write_dataset
 
@@ -107,20 +106,15 @@ def _run(cmd: list[str], log_path: Path) -> None:
 
 
 def read_columns(root: Path, names: list[str]) -> dict[str, np.ndarray]:
-    """Columns of a LeRobot v3.0 dataset's parquet files, in index order ((1,)-shaped features flattened)."""
-    files = sorted((root / "data").rglob("*.parquet"))
-    if not files:
-        raise FileNotFoundError(f"no parquet files under {root / 'data'}: is {root} a LeRobot v3.0 dataset?")
-    tables = [pq.read_table(f, columns=names + ["index"]) for f in files]
-    out: dict[str, list] = {n: [] for n in names + ["index"]}
-    for t in tables:
-        for n in out:
-            out[n].extend(t.column(n).to_pylist())
-    order = np.argsort(np.asarray(out["index"]))
+    """Columns of a LeRobot dataset, in index order ((1,)-shaped features flattened), read by dataset_io."""
+    from pacer_curate.dataset_io import read_dataset
+    from pacer_curate.schema import column_to_numpy
+
+    src = read_dataset(root)
+    order = np.argsort(src.column_numpy("index"), kind="stable")
     result = {}
     for n in names:
-        arr = np.asarray(out[n], dtype=np.float64)
-        arr = arr.reshape(len(arr), -1)
+        arr = column_to_numpy(src.table.column(n), n)
         result[n] = (arr[:, 0] if arr.shape[1] == 1 else arr)[order]
     return result
 
