@@ -96,40 +96,6 @@ def config_from_options(
 # ----------------------------------------------------------------------------------------------- output
 
 
-def print_summary(record: dict, console) -> None:
-    """The end-of-run table: episodes, frames, down-weighted fraction, worst episodes, time per stage."""
-    from rich.table import Table
-
-    s = record["summary"]
-    overview = Table(title="pacer-curate", show_header=False, title_justify="left")
-    overview.add_row("input", f"{record['input']['path']} (LeRobot {record['input']['codebase_version']})")
-    overview.add_row("output", f"{record['output']['path']} (LeRobot v3.0)")
-    overview.add_row("episodes / frames", f"{s['episodes']} / {s['frames']}")
-    overview.add_row("mean trust w", f"{s['mean_weight']:.3f}")
-    overview.add_row(f"down-weighted (w < {s['low_weight_threshold']})", f"{s['frac_low_weight']:.1%}")
-    overview.add_row("frames without LOO support", str(s["frames_without_support"]))
-    v = record.get("videos", {})
-    if v:
-        overview.add_row("videos", f"{v['linked']} linked, {v['copied']} copied, {len(v['missing'])} missing")
-    if "detection" in record:
-        d = record["detection"]
-        overview.add_row(
-            "vs ground_truth.corrupted",
-            f"precision {d['precision']:.3f}  recall {d['recall']:.3f}  AUROC {d['auroc']:.3f}",
-        )
-    timings = "  ".join(f"{k} {v:.2f}" for k, v in record.get("timings_s", {}).items())
-    overview.add_row("time per stage (s)", timings)
-    console.print(overview)
-    worst = sorted(record["episodes"], key=lambda e: (-e["frac_low_weight"], e["mean_weight"]))[:5]
-    table = Table(title="most down-weighted episodes", title_justify="left")
-    for col in ("episode", "task", "frames", "mean w", f"w < {LOW_TRUST}"):
-        table.add_column(col, justify="right")
-    for e in worst:
-        row = (e["episode_index"], e.get("task_index", "-"), e["frames"])
-        table.add_row(*map(str, row), f"{e['mean_weight']:.3f}", f"{e['frac_low_weight']:.1%}")
-    console.print(table)
-
-
 def _console_log(quiet: bool):
     from rich.console import Console
 
@@ -166,8 +132,10 @@ def curate_command(
         str, typer.Argument(metavar="OUT_REPO", help="Output dataset: directory or repo id.")
     ],
     root: Annotated[
-        Path | None, _io("Where a repo-id IN_REPO is looked up (default $HF_LEROBOT_HOME).")
+        Path | None,
+        _io("IN's dataset folder, as LeRobot's --dataset.root (default: $HF_LEROBOT_HOME/IN_REPO)."),
     ] = None,
+    revision: Annotated[str | None, _io("Hub revision of a repo-id IN_REPO that is not on disk.")] = None,
     out_root: Annotated[
         Path | None,
         _io("Where OUT_REPO is created (default: as given, or $HF_LEROBOT_HOME when IN_REPO is a repo id)."),
@@ -192,6 +160,14 @@ def curate_command(
     overwrite: Annotated[
         bool, _io("Replace an existing OUT_REPO once the new one is complete.", "--overwrite")
     ] = False,
+    push_to_hub: Annotated[
+        str | None,
+        _io(
+            "Push OUT to the Hub as this repo id (LeRobot's push_to_hub; IN's card and license kept).",
+            "--push-to-hub",
+        ),
+    ] = None,
+    private: Annotated[bool, _io("With --push-to-hub: create a private repo.", "--private")] = False,
     preset: Annotated[
         str,
         typer.Option(
@@ -218,24 +194,31 @@ def curate_command(
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
     **engine: Any,
 ) -> None:
+    from pacer_curate import hub
     from pacer_curate.curation import curate_dataset
 
     try:
         if preset not in PRESETS:
             raise ValueError(f"--preset {preset!r} is unknown: choose one of {', '.join(PRESETS)}")
         config = config_from_options(ctx, preset, config_file, engine)
-        in_path, repo_id = resolve_input(in_repo, root)
-        out_path = resolve_output(out_repo, out_root, repo_id)
         console, log = _console_log(quiet or as_json)
+        in_path, repo_id = resolve_input(in_repo, root, log)
+        if repo_id is not None and root is None and not in_path.exists():
+            log(f"{repo_id} is not on disk: downloading its tables to {in_path}")
+            hub.fetch_dataset(repo_id, in_path, revision=revision)
+        out_path = resolve_output(out_repo, out_root, repo_id)
         report = curate_dataset(
             in_path, out_path, config, state_key=state_key, action_key=action_key,
             replace_action=replace_action, pool_tasks=pool_tasks, overwrite=overwrite,
             progress=not (quiet or as_json), log=log,
         )  # fmt: skip
+        if push_to_hub:
+            log(f"pushing {report.output} to the Hub as {push_to_hub}")
+            hub.push_dataset(report.output, push_to_hub, private=private or None)
         if as_json:
             typer.echo(report.to_json())
         elif not quiet:
-            print_summary(report.record, console)
+            console.print(*report.rich_tables())
         if inspect_after:
             importlib.import_module("pacer_curate.viz.inspect").log_curation(report.output, spawn=True)
     except KeyboardInterrupt:
@@ -289,7 +272,7 @@ def demo_command(
             typer.echo(report.to_json())
             return
         if not quiet:
-            print_summary(report.record, console)
+            console.print(*report.rich_tables())
         centred = None
         if compare:
             config = CurationConfig(seed=seed, z_score="centred")

@@ -68,6 +68,42 @@ class CurationReport:
     def to_json(self) -> str:
         return json.dumps(self.record, indent=2, default=_jsonable)
 
+    def rich_tables(self) -> list:
+        """The end-of-run summary as rich tables (overview, then the most down-weighted episodes)."""
+        from rich.table import Table
+
+        record, s = self.record, self.summary
+        overview = Table(title="pacer-curate", show_header=False, title_justify="left")
+        overview.add_row(
+            "input", f"{record['input']['path']} (LeRobot {record['input']['codebase_version']})"
+        )
+        overview.add_row("output", f"{record['output']['path']} (LeRobot v3.0)")
+        overview.add_row("episodes / frames", f"{s['episodes']} / {s['frames']}")
+        overview.add_row("mean trust w", f"{s['mean_weight']:.3f}")
+        overview.add_row(f"down-weighted (w < {s['low_weight_threshold']})", f"{s['frac_low_weight']:.1%}")
+        overview.add_row("frames without LOO support", str(s["frames_without_support"]))
+        v = record.get("videos", {})
+        if v:
+            overview.add_row(
+                "videos", f"{v['linked']} linked, {v['copied']} copied, {len(v['missing'])} missing"
+            )
+        if self.detection is not None:
+            d = self.detection
+            overview.add_row(
+                "vs ground_truth.corrupted",
+                f"precision {d['precision']:.3f}  recall {d['recall']:.3f}  AUROC {d['auroc']:.3f}",
+            )
+        timings = "  ".join(f"{k} {v:.2f}" for k, v in record.get("timings_s", {}).items())
+        overview.add_row("time per stage (s)", timings)
+        worst = sorted(record["episodes"], key=lambda e: (-e["frac_low_weight"], e["mean_weight"]))[:5]
+        table = Table(title="most down-weighted episodes", title_justify="left")
+        for col in ("episode", "task", "frames", "mean w", f"w < {LOW_TRUST}"):
+            table.add_column(col, justify="right")
+        for e in worst:
+            row = (e["episode_index"], e.get("task_index", "-"), e["frames"])
+            table.add_row(*map(str, row), f"{e['mean_weight']:.3f}", f"{e['frac_low_weight']:.1%}")
+        return [overview, table]
+
 
 def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray | None) -> list[dict]:
     """Per episode: frames, mean trust w and the fraction of frames with w < LOW_TRUST."""
@@ -153,6 +189,7 @@ def curate_dataset(
         DatasetError: bad input or output location, with a one-line message naming the problem and the fix.
     """
     from pacer_curate import dataset_io as io
+    from pacer_curate.hub import LICENSE_FILES, curated_card
     from pacer_curate.metrics import detection_metrics
     from pacer_curate.pipeline import curate
 
@@ -242,11 +279,13 @@ def curate_dataset(
         truth = src.vector(CORRUPTED, "ground-truth")[:, 0] > 0.5
         record["detection"] = detection_metrics(res.weight, truth, threshold=LOW_TRUST)
 
+    carried = {name: (in_path / name).read_bytes() for name in LICENSE_FILES if (in_path / name).is_file()}
+    carried["README.md"] = curated_card(in_path, record)  # IN's dataset card + a curation section
     t_write = time.perf_counter()
     with io.atomic_directory(out_path, overwrite=overwrite) as tmp:
         (tmp / CURATION_PATH).parent.mkdir(parents=True)
         res.ribbon_frame().to_parquet(tmp / RIBBON_PATH, index=False)
-        written = io.write_curated(src, tmp, columns, progress=progress)
+        written = io.write_curated(src, tmp, columns, extra_files=carried, progress=progress)
         record["videos"] = written["videos"]
         record["timings_s"] = {
             "read": t_read,
