@@ -1,17 +1,27 @@
 """PACER weighted-Huber BC policy and the paper's baselines as a LeRobot policy plugin.
 
-Importing the package registers the `--policy.type`s `pacer`, `pacer_bc`, `pacer_wbc`, `pacer_bcrnn`
-and `pacer_ileed` (LeRobot imports distributions named `lerobot_policy_*` at start-up).
+Importing the package (LeRobot imports distributions named `lerobot_policy_*` at start-up):
+
+- registers the `--policy.type`s `pacer`, `pacer_bc`, `pacer_wbc`, `pacer_bcrnn`, `pacer_ileed` and the LR
+  scheduler `pacer_two_stage` (:mod:`.configuration_pacer`);
+- teaches `lerobot-train` `--sample_weighting.type=pacer`, PACER's per-frame weights for any policy
+  (:mod:`.sample_weighting`).
 """
 
-from .configuration_pacer import PacerConfig
-from .configuration_pacer_bc import PacerBcConfig
-from .configuration_pacer_bcrnn import PacerBcrnnConfig
-from .configuration_pacer_ileed import PacerIleedConfig
-from .configuration_pacer_wbc import PacerWbcConfig
-from .schedule import TwoStageSchedulerConfig
+from . import sample_weighting
+from .configuration_pacer import (
+    PacerBcConfig,
+    PacerBcrnnConfig,
+    PacerConfig,
+    PacerIleedConfig,
+    PacerWbcConfig,
+    TwoStageSchedulerConfig,
+)
+from .sample_weighting import PacerWeighter
 
 POLICY_TYPES = ("pacer", "pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed")
+
+sample_weighting.install()
 
 __all__ = [
     "POLICY_TYPES",
@@ -20,5 +30,6 @@ __all__ = [
     "PacerConfig",
     "PacerIleedConfig",
     "PacerWbcConfig",
+    "PacerWeighter",
     "TwoStageSchedulerConfig",
 ]
