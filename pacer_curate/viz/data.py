@@ -1,7 +1,10 @@
 """Read a curated LeRobot v3.0 dataset (written by ``pacer-curate IN OUT``) into plain arrays.
 
-Only the tabular part is read, straight from ``data/chunk-*/file-*.parquet`` and ``meta/``: no videos, no Hub.
-Column names follow docs/CONTRACT.md (``pacer.phase``, ``pacer.weight``, ``pacer.action``).
+The files are read by the project's one dataset reader, :func:`pacer_curate.dataset_io.read_dataset` (its
+checks and repairs included; no Hub). Column names follow docs/CONTRACT.md (``pacer.phase``, ``pacer.weight``,
+``pacer.action``). Videos are not decoded here: for each video feature, the file holding each episode and the
+episode's start within it are looked up (meta/episodes' ``videos/<key>/*`` columns), for the camera view of
+``pacer-curate inspect``.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from pacer_curate.dataset_io import VIDEO_PATH, SourceDataset, read_dataset
 from pacer_curate.schema import (
     ACTION,
     CORRUPTED,
@@ -28,6 +31,18 @@ from pacer_curate.schema import (
     WEIGHT,
     column_to_numpy,
 )
+
+CURATED_COLUMNS = (PHASE, WEIGHT, TARGET)
+"""The columns `pacer-curate IN OUT` adds; a dataset without them is not curated."""
+
+
+@dataclass(frozen=True)
+class EpisodeVideo:
+    """Where one episode's frames of one camera are: the .mp4 file and the episode's start inside it."""
+
+    key: str  # the video feature, e.g. ``observation.images.front``
+    path: Path  # OUT/videos/<key>/chunk-XXX/file-YYY.mp4
+    from_timestamp: float  # seconds into the file of the episode's first frame
 
 
 @dataclass
@@ -50,6 +65,8 @@ class CuratedDataset:
     corrupted: np.ndarray | None = None  # (N,) bool, synthetic/recipe ground truth only
     ribbon: pd.DataFrame | None = None  # meta/pacer/ribbon.parquet, one row per (group, bin)
     curation: dict = field(default_factory=dict)  # meta/pacer/curation.json
+    videos: dict[str, dict[int, EpisodeVideo]] = field(default_factory=dict)  # camera -> episode -> video
+    notes: list[str] = field(default_factory=list)  # one line each: repairs by the reader, missing videos
 
     @property
     def episodes(self) -> np.ndarray:
@@ -69,6 +86,7 @@ class CuratedDataset:
         keep = np.isin(self.episode, episodes)
         rows = {name: getattr(self, name) for name in _ROW_FIELDS}
         rows = {name: (None if value is None else value[keep]) for name, value in rows.items()}
+        chosen = set(episodes)
         return CuratedDataset(
             root=self.root,
             fps=self.fps,
@@ -76,6 +94,11 @@ class CuratedDataset:
             state_names=self.state_names,
             ribbon=self.ribbon,
             curation=self.curation,
+            videos={
+                key: {ep: video for ep, video in per_episode.items() if ep in chosen}
+                for key, per_episode in self.videos.items()
+            },
+            notes=self.notes,
             **rows,
         )
 
@@ -138,19 +161,10 @@ def load_curated(root: Path | str) -> CuratedDataset:
             f"{root} is not a LeRobot dataset (no meta/info.json): "
             "pass the OUT directory of `pacer-curate IN OUT`"
         )
-    info = json.loads(info_path.read_text())
-    features = info.get("features", {})
-    files = sorted(root.glob("data/chunk-*/file-*.parquet"))
-    if not files:
-        raise ValueError(f"{root} has no data/chunk-*/file-*.parquet: is it a LeRobot v3.0 dataset?")
-    table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="default")
-    have = set(table.column_names)
-    for needed in (PHASE, WEIGHT, TARGET, ACTION, "episode_index", "frame_index"):
-        if needed not in have:
-            raise ValueError(
-                f"{root} has no column {needed!r}: it is not a curated dataset, "
-                "run `pacer-curate IN OUT` first"
-            )
+    _require_curated(root, set(_declared_features(info_path)))
+    src = read_dataset(root)  # DatasetError (a ValueError) with a one-line message when it refuses
+    table = src.table
+    _require_curated(root, set(table.column_names))
     order = np.lexsort(
         (
             table.column("frame_index").to_numpy(zero_copy_only=False),
@@ -158,8 +172,10 @@ def load_curated(root: Path | str) -> CuratedDataset:
         )
     )
     table = table.take(pa.array(order))
+    have = set(table.column_names)
+    features = src.features
     n = table.num_rows
-    fps = float(info.get("fps") or 1.0)
+    fps = float(src.info.get("fps") or 1.0)
 
     def ints(name: str, default: np.ndarray) -> np.ndarray:
         return _matrix(table, name)[:, 0].astype(np.int64) if name in have else default
@@ -171,6 +187,7 @@ def load_curated(root: Path | str) -> CuratedDataset:
     state = _matrix(table, STATE) if STATE in have else None
     ribbon_path = root / RIBBON_PATH
     curation_path = root / CURATION_PATH
+    videos, video_notes = episode_videos(src)
     return CuratedDataset(
         root=root,
         fps=fps,
@@ -190,4 +207,65 @@ def load_curated(root: Path | str) -> CuratedDataset:
         corrupted=(_matrix(table, CORRUPTED)[:, 0] > 0.5) if CORRUPTED in have else None,
         ribbon=pd.read_parquet(ribbon_path) if ribbon_path.is_file() else None,
         curation=json.loads(curation_path.read_text()) if curation_path.is_file() else {},
+        videos=videos,
+        notes=[*src.warnings, *video_notes],
     )
+
+
+def _declared_features(info_path: Path) -> dict:
+    """The ``features`` of meta/info.json, or {} when the file cannot say (the reader then explains why)."""
+    try:
+        info = json.loads(info_path.read_text())
+    except (OSError, ValueError):
+        return {}
+    features = info.get("features") if isinstance(info, dict) else None
+    return features if isinstance(features, dict) else {}
+
+
+def _require_curated(root: Path, names: set[str]) -> None:
+    """Refuse a dataset (by its declared features or its columns) that `pacer-curate IN OUT` did not write."""
+    if not names:
+        return
+    for needed in (*CURATED_COLUMNS, ACTION):
+        if needed not in names:
+            raise ValueError(
+                f"{root} has no column {needed!r}: it is not a curated dataset, "
+                "run `pacer-curate IN OUT` first"
+            )
+
+
+def episode_videos(src: SourceDataset) -> tuple[dict[str, dict[int, EpisodeVideo]], list[str]]:
+    """Camera -> episode -> :class:`EpisodeVideo` for the video features whose files are present.
+
+    The second value holds one line per camera left out (file missing, or meta/episodes without the
+    ``videos/<key>/*`` columns), for the user.
+    """
+    keys = [k for k, ft in src.features.items() if isinstance(ft, dict) and ft.get("dtype") == "video"]
+    episodes = src.episodes
+    template = src.info.get("video_path") or VIDEO_PATH
+    found: dict[str, dict[int, EpisodeVideo]] = {}
+    notes: list[str] = []
+    for key in keys:
+        columns = [f"videos/{key}/{name}" for name in ("chunk_index", "file_index", "from_timestamp")]
+        if not all(c in episodes.column_names for c in columns):
+            notes.append(f"camera {key}: meta/episodes has no {columns[2]} column; camera not shown")
+            continue
+        chunk, file, start = (episodes.column(c).to_pylist() for c in columns)
+        per_episode: dict[int, EpisodeVideo] = {}
+        missing: list[str] = []
+        for ep, c, f, t in zip(episodes.column("episode_index").to_pylist(), chunk, file, start, strict=True):
+            if c is None or f is None:
+                continue
+            rel = template.format(video_key=key, chunk_index=int(c), file_index=int(f))
+            path = src.root / rel
+            if path.is_file():
+                per_episode[int(ep)] = EpisodeVideo(key, path, float(t or 0.0))
+            elif rel not in missing:
+                missing.append(rel)
+        if missing:
+            more = f" and {len(missing) - 1} more file(s)" if len(missing) > 1 else ""
+            partly = f" for {episodes.num_rows - len(per_episode)} episode(s)" if per_episode else ""
+            notes.append(f"camera {key}: {missing[0]}{more} missing; camera not shown{partly}")
+        if per_episode:
+            found[key] = per_episode
+    return found, notes

@@ -2,18 +2,21 @@
 
 Logs the ribbon (per-bin medians +- MAD, Sec. 3.3), every episode's raw action, repaired target y* and trust
 w (Sec. 3.4-3.5) on the time lines ``frame_index``, ``timestamp`` and ``phase``, down-weighted frames in red
-(paper Fig. 1), the path in space for 2-D/3-D positions and a per-episode summary. Entity paths are in
-:mod:`pacer_curate.viz.paths` and docs/inspect.md. Everything per episode is sent with ``send_columns``.
+(paper Fig. 1), the path in space for 2-D/3-D positions, the episode's camera frames where the dataset has
+videos (an ``AssetVideo`` per file, a ``VideoFrameReference`` per frame) and a per-episode summary. Entity
+paths are in :mod:`pacer_curate.viz.paths` and docs/inspect.md. Everything per episode is sent with
+``send_columns``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import rerun as rr
@@ -21,15 +24,18 @@ import rerun.blueprint as rrb
 import typer
 
 from pacer_curate.viz import paths as P
-from pacer_curate.viz.data import CuratedDataset, load_curated
+from pacer_curate.viz.data import CuratedDataset, EpisodeVideo, load_curated
 from pacer_curate.viz.summary import (
     DEFAULT_THRESHOLD,
     downweighted_segments,
     episode_groups,
     episode_summary,
+    phase_quality,
     position_dims,
+    position_values,
     ribbon_groups,
     ribbon_matrix,
+    worst_episodes,
 )
 
 APPLICATION_ID = "pacer_curate"
@@ -47,8 +53,11 @@ def _lines(colour: tuple, name: str, width: float) -> rr.SeriesLines:
     return rr.SeriesLines(colors=[colour], names=[name], widths=[width])
 
 
+Marker = Literal["circle", "cross"]
+
+
 @functools.lru_cache(maxsize=4096)
-def _points(colour: tuple, name: str, marker: str) -> rr.SeriesPoints:
+def _points(colour: tuple, name: str, marker: Marker) -> rr.SeriesPoints:
     return rr.SeriesPoints(colors=[colour], names=[name], markers=[marker], marker_sizes=[3.0])
 
 
@@ -57,7 +66,7 @@ def _series_style(rec: rr.RecordingStream, path: str, colour: tuple, name: str, 
 
 
 def _points_style(
-    rec: rr.RecordingStream, path: str, name: str, colour: tuple = P.DOWN, marker: str = "circle"
+    rec: rr.RecordingStream, path: str, name: str, colour: tuple = P.DOWN, marker: Marker = "circle"
 ) -> None:
     rec.log(path, _points(colour, name, marker), static=True)
 
@@ -159,11 +168,10 @@ def log_space(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> 
 
     Returns False (nothing logged) when neither the state nor the action is a 2-D/3-D position.
     """
-    found = position_dims(ds)
+    found = position_values(ds)
     if found is None:
         return False
-    source, dims = found
-    values = ds.state if source == "state" else ds.raw_action
+    source, dims, values = found
     strips, points = (rr.LineStrips2D, rr.Points2D) if len(dims) == 2 else (rr.LineStrips3D, rr.Points3D)
     for episode in ds.episodes:
         rows = np.flatnonzero(ds.episode == episode)
@@ -196,11 +204,78 @@ def log_space(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> 
 
 def worst_first(ds: CuratedDataset, threshold: float) -> list[int]:
     """Episodes ordered worst first: highest fraction down-weighted, then lowest mean trust."""
-    summary = episode_summary(ds, threshold)
-    worst = summary.sort_values(
-        ["fraction_downweighted", "mean_weight", "episode"], ascending=[False, True, True]
-    )
-    return [int(e) for e in worst["episode"]]
+    return worst_episodes(ds, threshold)
+
+
+def _nearest(pts: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """For each target, the closest of the sorted presentation timestamps ``pts``."""
+    right = np.clip(np.searchsorted(pts, target), 1, len(pts) - 1) if len(pts) > 1 else np.zeros_like(target)
+    left = np.maximum(right - 1, 0)
+    pick = np.where(np.abs(pts[left] - target) <= np.abs(pts[right] - target), left, right)
+    return pts[pick]
+
+
+def _video_frame_times(
+    ds: CuratedDataset, rows: np.ndarray, video: EpisodeVideo, pts: np.ndarray | None
+) -> tuple[np.ndarray, int]:
+    """Nanoseconds into the file of each frame: episode start + the frame's timestamp, snapped to a frame.
+
+    Returns ``(nanos, off)``: ``off`` counts the frames more than half a frame period from every frame of the
+    file (e.g. past its end), which the viewer then shows as the nearest frame.
+    """
+    target = np.round((video.from_timestamp + ds.timestamp[rows]) * 1e9).astype(np.int64)
+    if pts is None or not len(pts):
+        return target, 0
+    snapped = _nearest(pts, target)
+    half_frame = 0.5e9 / max(ds.fps, 1e-9)
+    return snapped, int((np.abs(snapped - target) > half_frame).sum())
+
+
+def log_cameras(rec: rr.RecordingStream, ds: CuratedDataset) -> list[str]:
+    """Each episode's camera frames beside its trust: the video files once (static ``AssetVideo``), then one
+    ``VideoFrameReference`` per frame on all three time lines. Returns one-line notes (frames off the video).
+
+    Only the files that hold a logged episode are embedded in the recording.
+    """
+    notes: list[str] = []
+    assets: dict[Path, tuple[str, np.ndarray | None]] = {}
+    for key, per_episode in ds.videos.items():
+        for episode in ds.episodes:
+            video = per_episode.get(int(episode))
+            if video is None:
+                continue
+            if video.path not in assets:
+                entity = P.video_asset(video.path.relative_to(ds.root).as_posix())
+                asset = rr.AssetVideo(path=video.path)
+                rec.log(entity, asset, static=True)
+                try:
+                    pts: np.ndarray | None = np.sort(asset.read_frame_timestamps_nanos())
+                except Exception as err:  # an mp4 Rerun cannot parse: reference by time, unsnapped
+                    reason = (str(err).splitlines() or [type(err).__name__])[0]
+                    notes.append(
+                        f"camera {key}: could not read the frame times of {video.path.name} ({reason})"
+                    )
+                    pts = None
+                assets[video.path] = (entity, pts)
+            entity, pts = assets[video.path]
+            rows = np.flatnonzero(ds.episode == episode)
+            nanos, off = _video_frame_times(ds, rows, video, pts)
+            if off:
+                notes.append(
+                    f"camera {key}: {off} frame(s) of episode {int(episode)} fall outside "
+                    f"{video.path.name}; they show its nearest frame"
+                )
+            rec.send_columns(
+                P.episode_camera(int(episode), key),
+                indexes=_episode_indexes(ds, rows),
+                columns=rr.VideoFrameReference.columns(timestamp=nanos, video_reference=[entity] * len(rows)),
+            )
+    return notes
+
+
+def cameras_of(ds: CuratedDataset, episode: int) -> list[str]:
+    """The video features with frames of ``episode`` (in the order of meta/info.json)."""
+    return [key for key, per_episode in ds.videos.items() if episode in per_episode]
 
 
 def log_summary(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> None:
@@ -241,6 +316,13 @@ def log_summary(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -
                 f"| {seg.phase_lo:.2f}-{seg.phase_hi:.2f} "
                 f"| {seg.mean_weight:.3f} |"
             )
+    quality = phase_quality(ds.curation)
+    if quality:
+        lines += ["", "## Phase quality", ""]
+        for group in quality:
+            lines.append(f"* {group.line()}")
+            if group.warning:
+                lines.append(f"  * {group.warning}")
     rec.log(P.SUMMARY_TEXT, rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
 
 
@@ -278,30 +360,42 @@ def build_blueprint(ds: CuratedDataset, threshold: float, *, active_tab: int = 0
         side.insert(0, space_view(origin="space", name="paths (red: w < threshold)"))
     overview = [_stack(ribbon_views)] if ribbon_views else []
     shares = [3, 2, 2, 2] if has_space else None
-    tabs = [rrb.Horizontal(*overview, rrb.Vertical(*side, row_shares=shares), name="overview")]
+    tabs: list[rrb.Container] = [
+        rrb.Horizontal(*overview, rrb.Vertical(*side, row_shares=shares), name="overview")
+    ]
     for episode in worst[:MAX_EPISODE_TABS]:
-        g = P.group_name(group_of.get(episode, -1))
+        group = P.group_name(group_of.get(episode, -1))
         plots = [
             rrb.TimeSeriesView(
                 origin=f"episodes/{episode}/action/{dim}",
-                contents=[f"episodes/{episode}/action/{dim}/**", f"ribbon/{g}/action/{dim}/**"],
+                contents=[f"episodes/{episode}/action/{dim}/**", f"ribbon/{group}/action/{dim}/**"],
                 name=f"episode {episode}: action {dim}",
             )
             for dim in ds.action_names
         ]
-        plots.append(
-            rrb.TimeSeriesView(origin=f"episodes/{episode}/weight", name=f"episode {episode}: trust w")
-        )
-        content = [_stack(plots)]
+        weight = rrb.TimeSeriesView(origin=f"episodes/{episode}/weight", name=f"episode {episode}: trust w")
+        cameras = [
+            rrb.Spatial2DView(origin=P.episode_camera(episode, key), name=f"episode {episode}: {key}")
+            for key in cameras_of(ds, episode)
+        ]
+        if not cameras:
+            plots.append(weight)
+        content: list[rrb.Container | rrb.View] = [_stack(plots)]
         if has_space:
             content.append(
                 space_view(
                     origin="space",
-                    contents=[f"space/episodes/{episode}/**", f"space/ribbon/{g}"],
+                    contents=[f"space/episodes/{episode}/**", f"space/ribbon/{group}"],
                     name=f"path of episode {episode}",
                 )
             )
-        tabs.append(rrb.Horizontal(*content, name=f"episode {episode}"))
+        tab: rrb.Container
+        if cameras:  # the frames next to the trust, above the actions
+            top = rrb.Horizontal(*cameras, weight, column_shares=[1] * len(cameras) + [2])
+            tab = rrb.Vertical(top, rrb.Horizontal(*content), row_shares=[2, 3], name=f"episode {episode}")
+        else:
+            tab = rrb.Horizontal(*content, name=f"episode {episode}")
+        tabs.append(tab)
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=min(active_tab, len(tabs) - 1)),
         rrb.BlueprintPanel(state="collapsed"),
@@ -310,13 +404,15 @@ def build_blueprint(ds: CuratedDataset, threshold: float, *, active_tab: int = 0
     )
 
 
-def log_dataset(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> None:
-    """Log everything about ``ds`` to ``rec`` (see docs/inspect.md for what goes where)."""
+def log_dataset(rec: rr.RecordingStream, ds: CuratedDataset, threshold: float) -> list[str]:
+    """Log everything about ``ds`` to ``rec`` (see docs/inspect.md for what goes where); returns notes."""
     log_ribbon(rec, ds)
     for episode in ds.episodes:
         log_episode(rec, ds, int(episode), threshold)
+    notes = log_cameras(rec, ds)
     log_space(rec, ds, threshold)
     log_summary(rec, ds, threshold)
+    return notes
 
 
 def display_available() -> bool:
@@ -340,16 +436,23 @@ def log_curation(
     web: bool = False,
     threshold: float = DEFAULT_THRESHOLD,
     serve_seconds: float | None = None,
+    video: bool = True,
 ) -> Path | None:
     """Log a curated dataset to Rerun; returns the .rrd written, or None when a viewer got the data.
 
     ``save`` writes that file. Otherwise ``web`` serves the web viewer on localhost (blocking until Ctrl-C,
     or ``serve_seconds``), ``spawn`` opens the native viewer when a display exists; in every other case
     (headless) the recording goes to :func:`default_rrd_path`, to be opened with ``rerun FILE.rrd``.
+    ``video=False`` leaves the camera frames out (a smaller recording); a camera whose files are missing is
+    left out with a one-line note on stderr.
     """
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"threshold must be in [0, 1], got {threshold}: pass e.g. --threshold 0.5")
     ds = load_curated(dataset_root).select(episodes)
+    if not video:
+        ds = dataclasses.replace(ds, videos={})
+    for note in ds.notes:
+        typer.echo(f"note: {note}", err=True)
     rec = rr.RecordingStream(
         APPLICATION_ID, recording_id=f"pacer-inspect-{Path(dataset_root).resolve().name}"
     )
@@ -363,7 +466,7 @@ def log_curation(
         except Exception as err:  # no viewer binary, no GPU...: fall back to a file
             typer.echo(f"could not start the Rerun viewer ({err}); writing a file instead", err=True)
         else:
-            log_dataset(rec, ds, threshold)
+            _echo_notes(log_dataset(rec, ds, threshold))
             rec.flush()
             return None
     target = Path(save) if save is not None else default_rrd_path(Path(dataset_root))
@@ -371,11 +474,16 @@ def log_curation(
         raise ValueError(f"--save {target}: the file must end in .rrd (e.g. --save inspect.rrd)")
     target.parent.mkdir(parents=True, exist_ok=True)
     rec.save(target, default_blueprint=blueprint)
-    log_dataset(rec, ds, threshold)
+    _echo_notes(log_dataset(rec, ds, threshold))
     rec.flush()
     rec.disconnect()
     typer.echo(f"wrote {target}; open it with: rerun {target}")
     return target
+
+
+def _echo_notes(notes: list[str]) -> None:
+    for note in notes:
+        typer.echo(f"note: {note}", err=True)
 
 
 def _serve_web(
@@ -387,7 +495,7 @@ def _serve_web(
 ) -> None:
     """Serve the recording over gRPC and the web viewer on localhost until Ctrl-C (or ``serve_seconds``)."""
     uri = rec.serve_grpc(default_blueprint=blueprint)
-    log_dataset(rec, ds, threshold)
+    _echo_notes(log_dataset(rec, ds, threshold))
     rr.serve_web_viewer(connect_to=uri, open_browser=False)
     typer.echo(f"serving the web viewer on http://localhost:9090/?url={uri}; Ctrl-C stops it")
     deadline = time.monotonic() + serve_seconds if serve_seconds is not None else None
@@ -415,10 +523,21 @@ def inspect(
     threshold: Annotated[float, typer.Option(help="Frames with trust w below this are drawn red.")] = (
         DEFAULT_THRESHOLD
     ),
+    video: Annotated[
+        bool, typer.Option("--video/--no-video", help="Show each episode's camera frames (video features).")
+    ] = True,
 ) -> None:
     """Log ribbon, trust weights and repaired targets of DATASET to Rerun (headless: write an .rrd)."""
     try:
-        log_curation(dataset, episodes=episode or None, save=save, spawn=True, web=web, threshold=threshold)
+        log_curation(
+            dataset,
+            episodes=episode or None,
+            save=save,
+            spawn=True,
+            web=web,
+            threshold=threshold,
+            video=video,
+        )
     except ValueError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None

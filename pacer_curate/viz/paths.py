@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import PurePosixPath
+
 import numpy as np
 
 PHASE_TICKS = 1000
@@ -66,6 +69,25 @@ def space_position(episode: int) -> str:
 def space_ribbon(group: int) -> str:
     """The ribbon's median path alpha_s."""
     return f"space/ribbon/{group_name(group)}"
+
+
+def _safe(part: str) -> str:
+    """An entity path part: letters, digits, ``_``, ``-`` and ``.`` (others become ``_``)."""
+    return re.sub(r"[^A-Za-z0-9_.\-]+", "_", part).strip("_") or "_"
+
+
+def video_asset(rel_path: str) -> str:
+    """The video file at ``rel_path`` (``videos/<key>/chunk-000/file-000.mp4``) as a static AssetVideo.
+
+    Logged once per file; the frame references of every episode in that file point at it.
+    """
+    path = PurePosixPath(rel_path)
+    return "/".join(_safe(part) for part in path.with_suffix("").parts)
+
+
+def episode_camera(episode: int, key: str) -> str:
+    """The episode's camera ``key`` (a video feature): one VideoFrameReference per frame, all 3 time lines."""
+    return f"episodes/{episode}/camera/{_safe(key)}"
 
 
 SUMMARY_MEAN_WEIGHT = "summary/mean_weight"

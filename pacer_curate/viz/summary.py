@@ -3,7 +3,9 @@ quantities -- per-phase medians, scales, weights -- show where demonstrations ag
 
 from __future__ import annotations
 
+import math
 import re
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -27,7 +29,7 @@ def downweighted_segments(ds: CuratedDataset, threshold: float = DEFAULT_THRESHO
     ends = np.flatnonzero(low & np.concatenate([new_episode[1:] | ~low[1:], [True]])) + 1
     n = len(starts)
     # reduceat over [start, end) pairs: interleave the bounds and keep every other result.
-    bounds = np.ravel(np.column_stack([starts, ends]))
+    bounds: np.ndarray = np.ravel(np.column_stack([starts, ends]))
     bounds = bounds[bounds < len(ds.weight)]
 
     def reduce(op: np.ufunc, values: np.ndarray) -> np.ndarray:
@@ -67,6 +69,107 @@ def episode_summary(ds: CuratedDataset, threshold: float = DEFAULT_THRESHOLD) ->
     if ds.corrupted is not None:
         out["fraction_corrupted"] = grouped["corrupted"].mean()
     return out.reset_index()
+
+
+def worst_episodes(ds: CuratedDataset, threshold: float = DEFAULT_THRESHOLD) -> list[int]:
+    """Episodes ordered worst first: highest fraction down-weighted, then lowest mean trust."""
+    summary = episode_summary(ds, threshold)
+    worst = summary.sort_values(
+        ["fraction_downweighted", "mean_weight", "episode"], ascending=[False, True, True]
+    )
+    return [int(e) for e in worst["episode"]]
+
+
+def format_ranges(values: list[int]) -> str:
+    """``[0, 1, 2, 5, 7, 8]`` as ``"0-2, 5, 7-8"`` (sorted, duplicates dropped)."""
+    out: list[str] = []
+    ordered = sorted(set(values))
+    k = 0
+    while k < len(ordered):
+        j = k
+        while j + 1 < len(ordered) and ordered[j + 1] == ordered[j] + 1:
+            j += 1
+        out.append(str(ordered[k]) if j == k else f"{ordered[k]}-{ordered[j]}")
+        k = j + 1
+    return ", ".join(out)
+
+
+@dataclass(frozen=True)
+class PhaseQuality:
+    """The phase-quality verdict of one ribbon group, from meta/pacer/curation.json's ``phase_quality``."""
+
+    group: str  # "task 0", "pooled", or "all" for a flat record
+    verdict: str | None
+    warning: str | None
+    median_tau: float | None
+    worst: list[tuple[int | str, float]]  # (episode, Kendall tau), lowest tau first
+
+    def line(self) -> str:
+        """One line for a text summary: group, verdict, median and lowest per-episode Kendall tau."""
+        parts = [f"{self.group}: verdict {self.verdict or 'unknown'}"]
+        if self.median_tau is not None:
+            parts.append(f"median Kendall tau {self.median_tau:.2f}")
+        if self.worst:
+            parts.append("lowest: " + ", ".join(f"episode {ep} {tau:.2f}" for ep, tau in self.worst))
+        return "; ".join(parts)
+
+
+_QUALITY_KEYS = ("verdict", "kendall_tau")
+
+
+def _number(value: object) -> float | None:
+    """A finite float, or None for anything else (None, NaN, strings, lists...)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def _episode_key(key: object) -> int | str:
+    text = str(key)
+    return int(text) if text.lstrip("-").isdigit() else text
+
+
+def _group_label(key: object) -> str:
+    text = str(key)
+    if text.lstrip("-").isdigit():
+        return "pooled" if int(text) < 0 else f"task {int(text)}"
+    return text
+
+
+def _one_quality(group: str, record: dict, worst: int) -> PhaseQuality:
+    taus = record.get("kendall_tau")
+    pairs = taus.items() if isinstance(taus, dict) else enumerate(taus) if isinstance(taus, list) else []
+    finite = [(_episode_key(ep), t) for ep, value in pairs if (t := _number(value)) is not None]
+    finite.sort(key=lambda pair: (pair[1], str(pair[0])))
+    median = _number(record.get("kendall_tau_median"))
+    if median is None and finite:
+        median = float(np.median([t for _, t in finite]))
+    verdict, warning = record.get("verdict"), record.get("warning")
+    return PhaseQuality(
+        group=group,
+        verdict=None if verdict is None else str(verdict),
+        warning=warning if isinstance(warning, str) and warning else None,
+        median_tau=median,
+        worst=finite[:worst],
+    )
+
+
+def phase_quality(curation: dict, worst: int = 5) -> list[PhaseQuality]:
+    """The ``phase_quality`` entry of a curation record, per group; [] when absent or unreadable.
+
+    Accepts a dict of group -> report (``{"0": {"verdict": ..., "kendall_tau": {episode: tau}}}``) or one
+    flat report with those keys (group ``"all"``). ``worst``: how many of the lowest-tau episodes to keep.
+    """
+    record = curation.get("phase_quality") if isinstance(curation, dict) else None
+    if not isinstance(record, dict):
+        return []
+    if any(key in record for key in _QUALITY_KEYS):
+        return [_one_quality("all", record, worst)]
+    return [
+        _one_quality(_group_label(group), report, worst)
+        for group, report in record.items()
+        if isinstance(report, dict) and any(key in report for key in _QUALITY_KEYS)
+    ]
 
 
 def weight_heatmap(
@@ -140,6 +243,16 @@ def episode_groups(ds: CuratedDataset, groups: list[int]) -> dict[int, int]:
     if groups == [-1] or not groups:
         return dict.fromkeys(first, -1)
     return {ep: (task if task in groups else groups[0]) for ep, task in first.items()}
+
+
+def position_values(ds: CuratedDataset) -> tuple[str, list[int], np.ndarray] | None:
+    """Like :func:`position_dims`, with the (N, d) array the indices point into (state or raw action)."""
+    found = position_dims(ds)
+    if found is None:
+        return None
+    source, dims = found
+    values = ds.state if source == "state" and ds.state is not None else ds.raw_action
+    return source, dims, values
 
 
 def position_dims(ds: CuratedDataset) -> tuple[str, list[int]] | None:

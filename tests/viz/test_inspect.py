@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _viz_utils import read_rrd, unpack_rgba, write_curated_fixture
+from _viz_utils import drop_columns, read_rrd, unpack_rgba, write_curated_fixture
 from typer.testing import CliRunner
 
 from pacer_curate.viz import paths as P
@@ -172,10 +172,7 @@ def test_cli_bad_input_is_a_one_line_error(curated, tmp_path, args, message):
 
 def test_uncurated_dataset_is_a_clear_error(tmp_path):
     fx = write_curated_fixture(tmp_path / "plain")
-    frames = fx.frames.drop(columns=["pacer.weight"])
-    for f in (fx.root / "data" / "chunk-000").glob("*.parquet"):
-        f.unlink()
-    frames.to_parquet(fx.root / "data" / "chunk-000" / "file-000.parquet")
+    drop_columns(fx.root, ("pacer.phase", "pacer.weight", "pacer.action"))  # as LeRobot wrote it: IN
     with pytest.raises(ValueError, match="run `pacer-curate IN OUT` first"):
         load_curated(fx.root)
     with pytest.raises(ValueError, match="not a LeRobot dataset"):

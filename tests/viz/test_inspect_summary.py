@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pacer_curate.viz.data import CuratedDataset
-from pacer_curate.viz.summary import downweighted_segments
+from pacer_curate.viz.summary import downweighted_segments, phase_quality
 
 
 def _dataset(weights: list[float], lengths: list[int]) -> CuratedDataset:
@@ -83,3 +84,64 @@ def test_segments_are_sorted_by_summed_trust_deficit():
     frame = downweighted_segments(ds, 0.5)
     assert list(frame["start_frame"]) == [2, 0, 5]
     assert isinstance(frame, pd.DataFrame) and frame["severity"].is_monotonic_decreasing
+
+
+QUALITY = {
+    "verdict": "non-monotone",
+    "warning": "phase: median Kendall tau 0.41 against time; use --phase-method aligned",
+    "kendall_tau": {"0": 0.9, "1": 0.1, "2": None, "3": float("nan"), "4": 0.5},
+}
+
+
+def test_phase_quality_per_group_lists_the_lowest_tau_first():
+    record = {"phase_quality": {"0": QUALITY, "-1": {"verdict": "ok", "kendall_tau": [0.99, 0.97]}}}
+    task, pooled = phase_quality(record, worst=2)
+    assert (task.group, task.verdict, task.warning) == ("task 0", "non-monotone", QUALITY["warning"])
+    assert task.worst == [(1, 0.1), (4, 0.5)]  # None and NaN are no measurement: left out
+    assert task.median_tau == pytest.approx(0.5)  # no kendall_tau_median: the median of the finite taus
+    assert task.line() == (
+        "task 0: verdict non-monotone; median Kendall tau 0.50; lowest: episode 1 0.10, episode 4 0.50"
+    )
+    assert (pooled.group, pooled.worst) == ("pooled", [(1, 0.97), (0, 0.99)])  # a list: position = episode
+
+
+def test_phase_quality_accepts_a_flat_record():
+    (flat,) = phase_quality({"phase_quality": QUALITY | {"kendall_tau_median": 0.41}})
+    assert flat.group == "all" and flat.median_tau == 0.41 and flat.worst[0] == (1, 0.1)
+
+
+@pytest.mark.parametrize(
+    "record",
+    [
+        {},
+        {"phase_quality": None},
+        {"phase_quality": "ok"},
+        {"phase_quality": [1, 2]},
+        {"phase_quality": {"0": 5}},
+    ],
+)
+def test_phase_quality_absent_or_unreadable_shows_nothing(record):
+    assert phase_quality(record) == []
+
+
+def test_phase_quality_with_no_tau_still_gives_the_verdict():
+    (only,) = phase_quality({"phase_quality": {"1": {"verdict": "compressed", "kendall_tau": "n/a"}}})
+    assert only.line() == "task 1: verdict compressed"
+
+
+def test_rerun_summary_text_has_the_phase_quality_only_when_recorded(tmp_path):
+    from _viz_utils import read_rrd, write_curated_fixture
+
+    from pacer_curate.viz import paths as P
+    from pacer_curate.viz.inspect import log_curation
+
+    texts = []
+    for name, extra in (("plain", None), ("quality", {"phase_quality": {"0": QUALITY}})):
+        fx = write_curated_fixture(tmp_path / name, lengths=(20, 25), curation=extra)
+        entities, _ = read_rrd(log_curation(fx.root, save=tmp_path / f"{name}.rrd"))
+        texts.append(entities[P.SUMMARY_TEXT].static["TextDocument:text"][0][0])
+    plain, quality = texts
+    assert "Phase quality" not in plain
+    assert "## Phase quality" in quality
+    assert "* task 0: verdict non-monotone; median Kendall tau 0.50; lowest: episode 1 0.10" in quality
+    assert f"  * {QUALITY['warning']}" in quality

@@ -7,13 +7,15 @@ import io
 import re
 
 import matplotlib.image as mpimg
+import matplotlib.pyplot as plt
+import pandas as pd
 import pytest
 from _viz_utils import write_curated_fixture
 from typer.testing import CliRunner
 
 from pacer_curate.viz.data import load_curated
-from pacer_curate.viz.report import app, write_report
-from pacer_curate.viz.summary import downweighted_segments, episode_summary, weight_heatmap
+from pacer_curate.viz.report import app, choose, draw_ribbon, write_report
+from pacer_curate.viz.summary import downweighted_segments, episode_summary, format_ranges, weight_heatmap
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +94,109 @@ def test_report_bad_output_is_a_one_line_error(curated, tmp_path, name, message)
     result = CliRunner().invoke(app, [str(curated.root), "--out", str(tmp_path / name)])
     assert result.exit_code == 2
     assert message in result.output
+
+
+def _left_out(page: str) -> str:
+    found = re.search(r'<ul id="left_out">(.*?)</ul>', page)
+    return found.group(1) if found else ""
+
+
+def _first_column(page: str, heading_id: str) -> list[int]:
+    table = page.split(f'id="{heading_id}"')[1].split("</table>")[0]
+    return [int(row) for row in re.findall(r"<tr><td>(-?\d+)</td>", table)]
+
+
+def test_many_episodes_show_the_worst_thirty_and_name_the_rest(tmp_path):
+    fx = write_curated_fixture(tmp_path / "many", lengths=(24,) * 34)
+    frames = fx.frames
+    weight = frames.groupby("episode_index")["pacer.weight"]
+    table = pd.DataFrame({"down": weight.apply(lambda w: (w < 0.5).mean()), "mean": weight.mean()})
+    worst = table.sort_values(["down", "mean"], ascending=[False, True]).index.tolist()
+    out = tmp_path / "r.html"
+    write_report(fx.root, out)
+    page = out.read_text()
+    note = _left_out(page)
+    assert "Episodes: 30 of 34 shown" in note
+    assert f"Left out: {format_ranges(worst[30:])}." in note
+    assert "Action dimensions" not in note  # 2 dimensions: all shown
+    assert _first_column(page, "worst_episodes") == worst[:20]
+    assert set(_first_column(page, "worst_segments_table")) <= set(worst[:30])
+    assert "34 episodes, 816 frames" in page  # the summary line counts the whole dataset
+
+
+def test_episodes_option_chooses_the_episodes_drawn(curated, tmp_path):
+    out = tmp_path / "r.html"
+    result = CliRunner().invoke(app, [str(curated.root), "--out", str(out), "--episodes", "1-2"])
+    assert result.exit_code == 0, result.output
+    page = out.read_text()
+    assert "Episodes: 2 of 3 shown (1-2), chosen with --episodes. Left out: 0." in _left_out(page)
+    assert sorted(_first_column(page, "worst_episodes")) == [1, 2]
+    assert set(_first_column(page, "worst_segments_table")) == {2}  # episode 0's segment is left out
+    assert "Episodes: 2 of 3 shown" in result.output
+
+
+def test_dims_option_draws_only_the_chosen_dimensions(curated, tmp_path):
+    out = tmp_path / "r.html"
+    result = CliRunner().invoke(app, [str(curated.root), "--out", str(out), "--dims", "vy"])
+    assert result.exit_code == 0, result.output
+    assert "Action dimensions: 1 of 2 shown (vy), chosen with --dims. Left out: 0." in _left_out(
+        out.read_text()
+    )
+    fig = plt.figure()
+    draw_ribbon(fig, load_curated(curated.root), 0.5, dims=[1])
+    titles = [ax.get_title() for ax in fig.axes if ax.axison]
+    plt.close(fig)
+    assert titles == ["action vy", "median magnitudes"]
+
+
+def test_many_dimensions_show_the_six_most_varying_by_default():
+    from pacer_curate.viz.bench import synthetic_curation
+
+    ds = synthetic_curation(episodes=3, frames=20, d_a=10)
+    ds.raw_action[:, [0, 2, 5, 7, 8, 9]] *= 10.0
+    chosen = choose(ds, 0.5)
+    assert chosen.dims == [0, 2, 5, 7, 8, 9] and chosen.episodes == [0, 1, 2]
+    assert chosen.notes == [
+        "Action dimensions: 6 of 10 shown (a0, a2, a5, a7, a8, a9), the 6 with the largest spread (std) of "
+        "the raw action; choose others with --dims 0,3,5. Left out: 1, 3-4, 6."
+    ]
+    assert choose(ds, 0.5, dims="a1,3-4").dims == [1, 3, 4]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--dims", "7"], "action dimension(s) [7] do not exist: choose among 0-1"),
+        (["--dims", "vz"], "'vz' is not an index or a range"),
+        (["--episodes", "3-1"], "the range '3-1' is empty"),
+        (["--episodes", "9"], "episode(s) [9] not in"),
+        (["--episodes", ","], "selects nothing"),
+    ],
+)
+def test_bad_selection_is_a_one_line_error(curated, tmp_path, args, message):
+    result = CliRunner().invoke(app, [str(curated.root), "--out", str(tmp_path / "r.html"), *args])
+    assert result.exit_code == 2
+    assert message in result.output
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_phase_quality_is_in_the_summary_only_when_recorded(curated, html_report, tmp_path):
+    assert 'id="phase_quality"' not in html_report
+    record = {
+        "phase_quality": {
+            "0": {
+                "verdict": "periodic",
+                "warning": "phase: use --phase-method cyclic",
+                "kendall_tau": {"0": 0.2, "1": None, "2": 0.9},
+                "kendall_tau_median": 0.55,
+            }
+        }
+    }
+    fx = write_curated_fixture(tmp_path / "quality", curation=record)
+    out = tmp_path / "q.html"
+    write_report(fx.root, out)
+    summary = out.read_text().split('id="section-summary"')[1].split("</section>")[0]
+    assert (
+        "task 0: verdict periodic; median Kendall tau 0.55; lowest: episode 0 0.20, episode 2 0.90" in summary
+    )
+    assert "phase: use --phase-method cyclic" in summary
