@@ -82,6 +82,11 @@ class CurationReport:
         overview.add_row("mean trust w", f"{s['mean_weight']:.3f}")
         overview.add_row(f"down-weighted (w < {s['low_weight_threshold']})", f"{s['frac_low_weight']:.1%}")
         overview.add_row("frames without LOO support", str(s["frames_without_support"]))
+        quality = record.get("phase_quality")
+        if quality:
+            taus = [t for t in quality["kendall_tau"].values() if t is not None]
+            median = f", median Kendall tau {np.median(taus):.2f}" if taus else ""
+            overview.add_row("phase", f"{quality.get('method', '')} {quality['verdict']}{median}".strip())
         v = record.get("videos", {})
         if v:
             overview.add_row(
@@ -123,6 +128,24 @@ def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray 
             row["task_index"] = int(task[first[k]])
         rows.append(row)
     return rows
+
+
+def merge_phase_quality(reports: dict[int, dict]) -> dict[str, Any]:
+    """One ``phase_quality`` entry for the run record: every episode's Kendall tau, one verdict, per group.
+
+    ``verdict`` is ``ok`` when every task's phase is ok, else ``task G: VERDICT`` for each task that is not
+    (a pooled run has the single group -1 and gives that group's verdict as it is).
+    """
+    if len(reports) == 1:
+        (report,) = reports.values()
+        return {**report, "groups": {str(g): r["verdict"] for g, r in reports.items()}}
+    taus = {ep: tau for r in reports.values() for ep, tau in r["kendall_tau"].items()}
+    bad = [f"task {g}: {r['verdict']}" for g, r in sorted(reports.items()) if r["verdict"] != "ok"]
+    return {
+        "verdict": "; ".join(bad) or "ok",
+        "kendall_tau": dict(sorted(taus.items(), key=lambda kv: int(kv[0]))),
+        "groups": {str(g): r for g, r in sorted(reports.items())},
+    }
 
 
 def _check_episodes(src, episode: np.ndarray) -> None:
@@ -273,6 +296,7 @@ def curate_dataset(
             "frames_without_support": int((res.support == 0).sum()),
         },
         "warnings": list(res.warnings),
+        "phase_quality": merge_phase_quality(res.phase_quality),
         "episodes": summaries,
     }
     if CORRUPTED in src.table.column_names:

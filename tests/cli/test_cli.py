@@ -481,3 +481,11 @@ def test_curating_a_curated_dataset_replaces_the_pacer_columns(base_out, tmp_pat
     table = data_table(out)
     assert table.column_names == data_table(base_out).column_names  # replaced in place, not duplicated
     assert not table.column("pacer.phase").equals(data_table(base_out).column("pacer.phase"))  # new seed
+
+
+def test_run_record_has_phase_quality_for_every_episode(base_out):
+    record = curation_record(base_out)
+    quality = record["phase_quality"]
+    episodes = {str(e["episode_index"]) for e in record["episodes"]}
+    assert set(quality["kendall_tau"]) == episodes
+    assert isinstance(quality["verdict"], str) and quality["verdict"]

@@ -98,9 +98,9 @@ def test_frames_no_other_demo_reaches_keep_their_label_by_default():
 
 
 def test_invalid_hyperparameters_are_rejected():
-    with pytest.raises(ValueError, match="w_min must be in"):
+    with pytest.raises(ValueError, match=r"--w-min 2.0 is out of range: must be in \[0, 1\] \(w_min\)"):
         CurationConfig(w_min=2.0)
-    with pytest.raises(ValueError, match="z_score must be one of"):
+    with pytest.raises(ValueError, match="--z-score 'robust' is not allowed: must be one of paper, centred"):
         CurationConfig(z_score="robust")
 
 

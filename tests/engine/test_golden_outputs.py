@@ -30,7 +30,11 @@ ENGINE_CASES = {
         "68b4711536d4c2ce",
     ),
     "time_noloo": (dict(bins=16, leave_one_out=False), dict(method="time"), "42b423cb3508642a"),
-    "learned": (dict(bins=16), dict(steps=40, pairs_per_step=256), "3b1634d7676b57f4"),
+    "learned": (
+        dict(bins=16),
+        dict(method="learned", normalise="global", steps=40, pairs_per_step=256),
+        "3b1634d7676b57f4",
+    ),
 }
 
 

@@ -1,0 +1,200 @@
+"""Phase methods for tasks that revisit states (aligned DTW, cyclic, auto) and the learned phase's options."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from pacer_curate.config import CurationConfig, PhaseConfig
+from pacer_curate.phase import (
+    _dtw_backtrack,
+    aligned_phase,
+    cyclic_phase,
+    estimate_phase_report,
+    normalise_scores,
+    phase_rate,
+)
+from pacer_curate.phase_quality import kendall_tau
+from pacer_curate.pipeline import curate
+from pacer_curate.ribbon import assign_bins
+from pacer_curate.synthetic import make_demos
+from pacer_curate.synthetic_tasks import (
+    make_gait_demos,
+    make_loop_demos,
+    make_offset_demos,
+    make_return_home_demos,
+)
+
+FAST = dict(steps=60, pairs_per_step=512)  # a short ranking loss: enough to see where it fails
+BINS = 48
+
+
+def _auto(demos, **phase):
+    cfg = CurationConfig(bins=BINS, phase=PhaseConfig(**{**FAST, **phase}))
+    return curate(demos.state, demos.action, demos.episode_index, cfg, frame_index=demos.frame_index)
+
+
+def _median_tau(phase, demos) -> float:
+    return float(np.nanmedian(kendall_tau(phase, demos.episode_index)))
+
+
+def _circular_error(phase, truth) -> float:
+    """Mean |phase - truth| on the circle (cycles) after the best constant offset (the zero is arbitrary)."""
+    diff = np.mod(phase - truth, 1.0)
+    offset = np.angle(np.mean(np.exp(2j * np.pi * diff))) / (2 * np.pi)
+    return float(np.mean(np.abs(np.mod(diff - offset + 0.5, 1.0) - 0.5)))
+
+
+@pytest.fixture(scope="module")
+def home():
+    demos = make_return_home_demos(n_demos=6, frames=(120, 180), seed=1)
+    return demos, _auto(demos)
+
+
+@pytest.fixture(scope="module")
+def loop():
+    demos = make_loop_demos(n_demos=6, frames=(120, 180), seed=1)
+    return demos, _auto(demos)
+
+
+@pytest.fixture(scope="module")
+def gait():
+    demos = make_gait_demos(n_demos=6, frames=(160, 240), seed=1)
+    return demos, _auto(demos)
+
+
+@pytest.mark.parametrize("name", ["home", "loop"])
+def test_auto_gives_return_home_and_loop_demos_a_monotone_phase_that_matches_the_truth(name, request):
+    demos, res = request.getfixturevalue(name)
+    report = res.phase_quality[-1]
+    assert report["method"] == "aligned" and report["requested"] == "auto" and report["verdict"] == "ok"
+    assert "learned phase rejected" in report["reason"]
+    assert _median_tau(res.phase, demos) >= 0.95  # measured 0.9996 (home) and 0.999 (loop)
+    assert np.mean(np.abs(res.phase - demos.progress)) < 0.06  # the same stage in the same bin
+    assert not any("phase:" in w for w in res.warnings)
+
+
+def test_auto_gives_a_periodic_gait_the_cyclic_phase_within_a_tenth_of_a_cycle(gait):
+    demos, res = gait
+    report = res.phase_quality[-1]
+    assert report["method"] == "cyclic" and report["cyclic"] and report["verdict"] == "ok"
+    assert res.phase.min() >= 0.0 and res.phase.max() < 1.0
+    assert _circular_error(res.phase, demos.progress) <= 0.1  # measured 0.02
+    assert report["kendall_tau_median"] >= 0.95  # of the unwrapped cycle count
+
+
+def test_auto_phase_spans_most_bins_of_every_demo_with_per_demo_offsets():
+    demos = make_offset_demos(n_demos=8, dim=26, frames=(100, 150), seed=1)
+    res = _auto(demos)
+    bins = assign_bins(res.phase, BINS)
+    for e in np.unique(demos.episode_index):
+        b = bins[demos.episode_index == e]
+        assert (b.max() - b.min() + 1) / BINS >= 0.8, e
+    global_phase = _auto(demos, method="learned").phase  # the paper's global min-max squeezes them
+    spans = [np.ptp(global_phase[demos.episode_index == e]) for e in np.unique(demos.episode_index)]
+    assert min(spans) < 0.8
+
+
+def test_auto_keeps_a_good_learned_phase_bit_for_bit():
+    demos = make_demos(n_demos=6, dim=3, frames=(60, 90), seed=3)
+    args = (demos.state, demos.action, demos.episode_index)
+    auto = curate(*args, CurationConfig(bins=16, phase=PhaseConfig(**FAST)))
+    learned = curate(*args, CurationConfig(bins=16, phase=PhaseConfig(method="learned", **FAST)))
+    assert auto.phase_quality[-1]["method"] == "learned"
+    assert auto.phase_quality[-1]["reason"].startswith("the learned phase is monotone")
+    np.testing.assert_array_equal(auto.phase, learned.phase)
+    np.testing.assert_array_equal(auto.target, learned.target)
+
+
+def test_the_paper_preset_pins_the_paper_phase():
+    phase = CurationConfig.from_preset("paper").phase
+    assert (phase.method, phase.normalise, phase.early_stop) == ("learned", "global", 0.0)
+
+
+def test_auto_is_deterministic_given_the_seed(home):
+    demos, res = home
+    again = _auto(demos)
+    np.testing.assert_array_equal(res.phase, again.phase)
+    assert res.phase_quality == again.phase_quality
+
+
+def _naive_dtw(cost: np.ndarray) -> float:
+    acc = np.full((cost.shape[0] + 1, cost.shape[1] + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i, j in itertools.product(range(cost.shape[0]), range(cost.shape[1])):
+        acc[i + 1, j + 1] = cost[i, j] + min(acc[i, j], acc[i, j + 1], acc[i + 1, j])
+    return float(acc[-1, -1])
+
+
+def test_vectorised_dtw_finds_an_optimal_path(rng):
+    lengths = np.array([7, 12, 1, 9])
+    cost = rng.uniform(0, 1, size=(4, 12, 10))
+    b, i, j = _dtw_backtrack(cost, lengths)
+    for demo, n in enumerate(lengths):
+        mine = b == demo
+        path = sorted(zip(i[mine], j[mine], strict=True))
+        assert path[0] == (0, 0) and path[-1] == (n - 1, 9)
+        steps = np.diff(np.array(path), axis=0)
+        assert ((steps >= 0) & (steps <= 1)).all() and (steps.sum(axis=1) >= 1).all()  # monotone, connected
+        total = sum(cost[demo, a, c] for a, c in path)
+        assert total == pytest.approx(_naive_dtw(cost[demo, :n]))
+
+
+def test_aligned_phase_rises_from_zero_to_one_in_every_demo():
+    demos = make_return_home_demos(n_demos=5, frames=(40, 90), seed=4)
+    phase = aligned_phase(demos.state, demos.episode_index)
+    for e in np.unique(demos.episode_index):
+        p = phase[demos.episode_index == e]
+        assert (np.diff(p) >= -1e-12).all()
+        assert p[0] < 0.05 and p[-1] > 0.95
+
+
+def test_cyclic_phase_wraps_and_its_rate_does_not_step_back():
+    demos = make_gait_demos(n_demos=4, frames=(150, 200), seed=2)
+    phase, turns = cyclic_phase(demos.state, demos.episode_index)
+    assert ((phase >= 0) & (phase < 1)).all()
+    np.testing.assert_allclose(np.mod(turns, 1.0), phase, atol=1e-12)
+    wraps = (np.diff(phase) < -0.5) & (np.diff(demos.episode_index) == 0)
+    assert wraps.sum() >= 4 * 3  # at least three cycles per demo
+    rate = phase_rate(phase, demos.episode_index, cyclic=True)
+    plain = phase_rate(phase, demos.episode_index)
+    assert rate.min() > 0.3 * np.median(rate)
+    assert plain.min() < 0.11 * np.median(plain)  # without unwrapping each wrap is a step back, floored
+
+
+def test_forced_methods_report_themselves():
+    demos = make_loop_demos(n_demos=4, frames=(60, 80), seed=0)
+    for method in ("time", "aligned", "cyclic"):
+        _, report = estimate_phase_report(demos.state, demos.episode_index, PhaseConfig(method=method), 0, 16)
+        assert report["method"] == report["requested"] == method
+        assert len(report["candidates"]) == 1
+
+
+def test_quantile_normalisation_is_not_stretched_by_outlying_frames():
+    episode = np.repeat(np.arange(5), 100)
+    score = np.tile(np.linspace(0, 1, 100), 5)
+    score[[10, 250]] = [-30.0, 40.0]  # two glitches
+    squeezed = normalise_scores(score, episode, "global")
+    robust = normalise_scores(score, episode, "quantile", 0.01)
+    assert np.ptp(squeezed[np.r_[100:200]]) < 0.05
+    assert robust.min() == 0.0 and robust.max() == 1.0 and np.ptp(robust[100:200]) > 0.95
+
+
+def test_early_stopping_runs_fewer_ranking_steps_and_keeps_a_monotone_phase():
+    demos = make_demos(n_demos=5, dim=2, frames=(60, 80), segments_per_demo=(0, 0), seed=2)
+    args = (demos.state, demos.episode_index)
+    full, _ = estimate_phase_report(
+        *args, PhaseConfig(method="learned", steps=200, pairs_per_step=256), 0, 16
+    )
+    early_cfg = PhaseConfig(
+        method="learned", steps=200, pairs_per_step=256, early_stop=1.0
+    )  # stops at step 50
+    early, report = estimate_phase_report(*args, early_cfg, 0, 16)
+    assert not np.array_equal(full, early)
+    assert report["kendall_tau_median"] >= 0.95
+    with pytest.raises(ValueError, match="--phase-early-stop"):
+        PhaseConfig(early_stop=-0.1)
+    with pytest.raises(ValueError, match="--phase-method"):
+        PhaseConfig(method="dtw")
