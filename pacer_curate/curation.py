@@ -148,36 +148,6 @@ def merge_phase_quality(reports: dict[int, dict]) -> dict[str, Any]:
     }
 
 
-def _check_episodes(src, episode: np.ndarray) -> None:
-    """One-line errors for zero-length episodes, a single episode, and metadata/data mismatches."""
-    lengths = np.asarray(src.episodes.column("length").to_pylist())
-    ids = np.asarray(src.episodes.column("episode_index").to_pylist())
-    if (lengths == 0).any():
-        bad = ids[lengths == 0].tolist()
-        raise CurationError(
-            f"episodes {bad} have zero frames; delete them (lerobot-edit-dataset --operation.type "
-            "delete_episodes) and retry"
-        )
-    present = np.unique(episode)
-    missing = sorted(set(ids.tolist()) - set(present.tolist()))
-    if missing:
-        raise CurationError(f"episodes {missing[:5]} are in meta/episodes but have no frames in data/")
-    if present.size < 2:
-        raise CurationError(
-            f"{src.root} has {present.size} episode; PACER's leave-one-out consensus needs >= 2 demos"
-        )
-
-
-def _check_finite(role: str, key: str, values: np.ndarray, episode: np.ndarray) -> None:
-    bad = ~np.isfinite(values).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        raise CurationError(
-            f"{role} '{key}' has {int(bad.sum())} frames with NaN/inf values (first in episode "
-            f"{int(episode[first])}); clean or drop them, or pick another --{role}-key"
-        )
-
-
 def curate_dataset(
     input: str | Path,
     output: str | Path,
@@ -215,14 +185,20 @@ def curate_dataset(
     from pacer_curate.hub import LICENSE_FILES, curated_card
     from pacer_curate.metrics import detection_metrics
     from pacer_curate.pipeline import curate
+    from pacer_curate.validate import validate_source
 
     config = config or CurationConfig()
     log = log or (lambda message: None)
     t_start = time.perf_counter()
     in_path, out_path = Path(input), Path(output)
     io.detect_version(in_path)
-    io.check_output_location(in_path, out_path, overwrite=overwrite)
+    removed = io.check_output_location(in_path, out_path, overwrite=overwrite)
+    if removed:
+        log(f"removed {removed} leftover folder(s) of a killed run beside {out_path}")
     src = io.read_dataset(in_path)
+    input_warnings = validate_source(src, state_key=state_key, action_key=action_key, pool_tasks=pool_tasks)
+    for message in input_warnings:
+        log(f"warning: {message}")
     log(f"read {src.root} (LeRobot {src.version}): {src.num_episodes} episodes, {src.num_frames} frames")
     if src.version != io.V30:
         log(f"input is LeRobot {src.version}: OUT is written in the v3.0 layout")
@@ -238,9 +214,6 @@ def curate_dataset(
     episode = src.column_numpy("episode_index").astype(np.int64)
     frame_index = src.column_numpy("frame_index").astype(np.int64)
     task = src.column_numpy("task_index").astype(np.int64) if "task_index" in src.table.column_names else None
-    _check_episodes(src, episode)
-    _check_finite("state", state_key, state, episode)
-    _check_finite("action", action_key, action, episode)
     t_read = time.perf_counter() - t_start
 
     group = None if pool_tasks or task is None else task
@@ -295,7 +268,7 @@ def curate_dataset(
             "low_weight_threshold": LOW_TRUST,
             "frames_without_support": int((res.support == 0).sum()),
         },
-        "warnings": list(res.warnings),
+        "warnings": [*input_warnings, *res.warnings],
         "phase_quality": merge_phase_quality(res.phase_quality),
         "episodes": summaries,
     }

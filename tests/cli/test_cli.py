@@ -321,15 +321,16 @@ def test_bad_inputs_give_one_line_errors(base_in, tmp_path, capsys):
     pq.write_table(table.set_column(table.column_names.index("action"), "action", flat), data_path)
     cases["NaN/inf"] = [nan, tmp_path / "o6"]
 
-    zero = tmp_path / "zero"
+    zero = tmp_path / "zero"  # an episode entry with no rows in data/
     shutil.copytree(base_in, zero)
     ep_path = next((zero / "meta" / "episodes").glob("*/*.parquet"))
     episodes = pq.read_table(ep_path)
-    lengths = episodes.column("length").to_pylist()
-    lengths[2] = 0
-    pq.write_table(
-        episodes.set_column(episodes.column_names.index("length"), "length", pa.array(lengths)), ep_path
-    )
+    extra = episodes.slice(episodes.num_rows - 1, 1)
+    end = extra.column("dataset_to_index")[0].as_py()
+    for name, value in [("episode_index", episodes.num_rows), ("length", 0), ("dataset_from_index", end)]:
+        column = pa.array([value], type=extra.schema.field(name).type)
+        extra = extra.set_column(extra.column_names.index(name), name, column)
+    pq.write_table(pa.concat_tables([episodes, extra]), ep_path)
     cases["zero frames"] = [zero, tmp_path / "o7"]
 
     for expected, args in cases.items():
@@ -337,6 +338,23 @@ def test_bad_inputs_give_one_line_errors(base_in, tmp_path, capsys):
         lines = _error_lines(capsys)
         assert len(lines) == 1 and expected in lines[0], (expected, lines)
         assert not args[1].exists()
+
+
+def test_an_episode_length_that_the_rows_contradict_is_repaired_with_a_warning(base_in, tmp_path, capsys):
+    wrong = tmp_path / "wrong"
+    shutil.copytree(base_in, wrong)
+    ep_path = next((wrong / "meta" / "episodes").glob("*/*.parquet"))
+    episodes = pq.read_table(ep_path)
+    lengths = episodes.column("length").to_pylist()
+    lengths[2] = 0
+    pq.write_table(
+        episodes.set_column(episodes.column_names.index("length"), "length", pa.array(lengths)), ep_path
+    )
+    assert run_cli([wrong, tmp_path / "out", *FAST]) == 0
+    assert "length" in capsys.readouterr().err
+    assert curation_record(tmp_path / "out")["episodes"][2]["frames"] == pq.read_table(
+        next((base_in / "meta" / "episodes").glob("*/*.parquet"))
+    ).column("length")[2].as_py()
 
 
 def test_debug_shows_the_traceback(tmp_path):
@@ -361,8 +379,9 @@ def test_repo_ids_default_to_hf_lerobot_home(base_in, tmp_path, monkeypatch):
 
 
 OLD_OPTIONS = {  # every engine option of the CLI before the redesign (issue 15), with its default then
-    "--bins": 96, "--tukey-c": 4.685, "--w-min": 0.02, "--eps": 1e-6, "--z-score": "paper", "--residual": "raw",
-    "--lambda-debias": 0.5, "--rho-0": 0.5, "--eta-0": 0.5, "--kappa": 0.0, "--tangent": "auto",
+    "--bins": 96, "--tukey-c": 4.685, "--w-min": 0.02, "--eps": 1e-6, "--z-score": "paper",
+    "--residual": "raw", "--lambda-debias": 0.5, "--rho-0": 0.5, "--eta-0": 0.5, "--kappa": 0.0,
+    "--tangent": "auto",
     "--no-support-bins": "keep", "--leave-one-out": True, "--seed": 0, "--phase-method": "learned",
     "--phase-normalise": "global", "--phase-horizon": None, "--phase-margin": 1.0, "--phase-hidden": 64,
     "--phase-steps": 400, "--phase-pairs": 2048, "--phase-lr": 3e-3,
@@ -476,7 +495,7 @@ def test_inspect_flag_logs_the_curation_to_rerun(base_in, tmp_path, monkeypatch)
 
 def test_curating_a_curated_dataset_replaces_the_pacer_columns(base_out, tmp_path, capsys):
     out = tmp_path / "twice"
-    assert run_cli([base_out, out, *FAST, "--seed", "1"]) == 0
+    assert run_cli([base_out, out, *FAST, "--seed", "1", "--phase-method", "learned"]) == 0
     assert "already has 'pacer.weight'" in capsys.readouterr().err
     table = data_table(out)
     assert table.column_names == data_table(base_out).column_names  # replaced in place, not duplicated
