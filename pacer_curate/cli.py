@@ -157,6 +157,13 @@ def curate_command(
     pool_tasks: Annotated[
         bool, _io("One consensus over all tasks instead of one per task_index.", "--pool-tasks")
     ] = False,
+    videos: Annotated[
+        str,
+        _io(
+            "What OUT does with IN's videos: auto (a form LeRobot opens: keep when all exist, else complete "
+            "or drop), keep (hard links), copy, drop (state-only), complete (episodes whose videos exist)."
+        ),
+    ] = "auto",
     overwrite: Annotated[
         bool, _io("Replace an existing OUT_REPO once the new one is complete.", "--overwrite")
     ] = False,
@@ -209,7 +216,7 @@ def curate_command(
         out_path = resolve_output(out_repo, out_root, repo_id)
         report = curate_dataset(
             in_path, out_path, config, state_key=state_key, action_key=action_key,
-            replace_action=replace_action, pool_tasks=pool_tasks, overwrite=overwrite,
+            replace_action=replace_action, pool_tasks=pool_tasks, videos=videos, overwrite=overwrite,
             progress=not (quiet or as_json), log=log,
         )  # fmt: skip
         if push_to_hub:

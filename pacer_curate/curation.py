@@ -157,6 +157,7 @@ def curate_dataset(
     action_key: str = ACTION,
     replace_action: bool = False,
     pool_tasks: bool = False,
+    videos: str = "auto",
     overwrite: bool = False,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
@@ -171,6 +172,9 @@ def curate_dataset(
         state_key, action_key: the features used as state x and action a.
         replace_action: write y* into the action column and keep the original as ``pacer.action_raw``.
         pool_tasks: one consensus over all tasks instead of one per ``task_index``.
+        videos: what OUT does with IN's videos (:mod:`pacer_curate.videos`): ``auto`` (a form LeRobot can
+            open: all videos kept when present, else the complete episodes or no cameras), ``keep`` (hard
+            links), ``copy``, ``drop`` (state-only) or ``complete`` (episodes whose videos all exist).
         overwrite: replace an existing OUT, only once the new one is complete.
         progress: progress bars on long stages.
         log: called with one-line status messages (warnings start with ``"warning: "``).
@@ -186,6 +190,7 @@ def curate_dataset(
     from pacer_curate.metrics import detection_metrics
     from pacer_curate.pipeline import curate
     from pacer_curate.validate import validate_source
+    from pacer_curate.videos import apply_plan, plan_videos
 
     config = config or CurationConfig()
     log = log or (lambda message: None)
@@ -199,6 +204,10 @@ def curate_dataset(
     input_warnings = validate_source(src, state_key=state_key, action_key=action_key, pool_tasks=pool_tasks)
     for message in input_warnings:
         log(f"warning: {message}")
+    plan = plan_videos(src, videos)
+    if plan.message:
+        log(plan.message)
+    src = apply_plan(src, plan)
     log(f"read {src.root} (LeRobot {src.version}): {src.num_episodes} episodes, {src.num_frames} frames")
     if src.version != io.V30:
         log(f"input is LeRobot {src.version}: OUT is written in the v3.0 layout")
@@ -282,8 +291,10 @@ def curate_dataset(
     with io.atomic_directory(out_path, overwrite=overwrite) as tmp:
         (tmp / CURATION_PATH).parent.mkdir(parents=True)
         res.ribbon_frame().to_parquet(tmp / RIBBON_PATH, index=False)
-        written = io.write_curated(src, tmp, columns, extra_files=carried, progress=progress)
-        record["videos"] = written["videos"]
+        written = io.write_curated(
+            src, tmp, columns, extra_files=carried, link_videos=plan.link, progress=progress
+        )
+        record["videos"] = {"mode": plan.mode, **written["videos"]}
         record["timings_s"] = {
             "read": t_read,
             **res.timings,
@@ -292,9 +303,7 @@ def curate_dataset(
         }
         (tmp / CURATION_PATH).write_text(json.dumps(record, indent=2, default=_jsonable))
     for missing in written["videos"]["missing"]:
-        log(
-            f"warning: video {missing} is missing in the input; OUT declares it without the file (copy it in)"
-        )
+        log(f"warning: video {missing} is missing in the input; OUT declares it without the file")
     return CurationReport(record)
 
 

@@ -13,13 +13,16 @@ import copy
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -79,6 +82,12 @@ class SourceDataset:
     tasks: pa.Table
     stats: dict[str, dict[str, np.ndarray]]
     videos: list[VideoFile] = field(default_factory=list)
+    input_files: list[DataFile] = field(default_factory=list)
+    """The data files as read (relative path, rows of ``table`` before any repair); for messages."""
+    warnings: list[str] = field(default_factory=list)
+    """Problems repaired while reading, one line each (see :func:`pacer_curate.validate.validate_source`)."""
+    episode_files: dict[int, str] = field(default_factory=dict)
+    """The input data file that holds each episode's frames (relative path); for messages."""
 
     @property
     def features(self) -> dict[str, dict]:
@@ -97,16 +106,21 @@ class SourceDataset:
         return self.episodes.num_rows
 
     def float_vector_keys(self) -> list[str]:
-        """Features usable as state or action: float dtype, 1-D shape."""
+        """Features usable as state or action: float dtype, 1-D shape, and a column in the data."""
         return [
             k
             for k, ft in self.features.items()
-            if ft["dtype"] in FLOAT_DTYPES and len(ft.get("shape", ())) == 1
+            if ft["dtype"] in FLOAT_DTYPES and len(ft.get("shape", ())) == 1 and k in self.table.column_names
         ]
 
     def vector(self, key: str, role: str = "feature") -> np.ndarray:
         """Column ``key`` as a float64 (N, d) array; a one-line :class:`DatasetError` if it is unusable."""
-        if key not in self.features or key not in self.table.column_names:
+        if key in self.features and key not in self.table.column_names:
+            raise DatasetError(
+                f"{self.root}: {role} key '{key}' is declared in meta/info.json but the data files have no "
+                f"such column; restore the column or pass another --{role}-key"
+            )
+        if key not in self.features:
             present = ", ".join(self.float_vector_keys()) or "none"
             raise DatasetError(
                 f"{role} key '{key}' not found in {self.root}; float vector features present: {present} "
@@ -116,8 +130,8 @@ class SourceDataset:
             present = ", ".join(self.float_vector_keys()) or "none"
             ft = self.features[key]
             raise DatasetError(
-                f"{role} key '{key}' is {ft['dtype']} with shape {list(ft.get('shape', []))}, not a float "
-                f"vector; float vector features present: {present}"
+                f"{role} key '{key}' of {self.root} is {ft['dtype']} with shape {list(ft.get('shape', []))}, "
+                f"not a float vector; float vector features present: {present} (pass --{role}-key NAME)"
             )
         try:
             return column_to_numpy(self.table.column(key), f"{role} '{key}'")
@@ -144,17 +158,96 @@ def numpy_to_column(values: np.ndarray, feature: dict, like: pa.DataType | None 
 # ----------------------------------------------------------------------------------------------- reading
 
 
-def _load_json(path: Path) -> dict:
+def _one_line(err: BaseException, limit: int = 120) -> str:
+    """A library exception's message cut to one short line (for the parenthesis of a refusal)."""
+    text = " ".join(str(err).split())
+    text = re.sub(r"\b[A-Z]\w*(?:Exception|Error)\b:?\s*", "", text).strip() or "no details"  # no class names
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _load_text(path: Path) -> str:
     try:
-        return json.loads(path.read_text())
+        data = path.read_bytes()
+    except OSError as err:
+        raise DatasetError(
+            f"{path} cannot be read ({err.strerror}); check that it is a readable file"
+        ) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise DatasetError(
+            f"{path} is not UTF-8 text (byte {data[err.start]:#04x} at offset {err.start}); restore the file "
+            "or re-save it as UTF-8"
+        ) from None
+
+
+def _load_json(path: Path) -> Any:
+    """The JSON value of ``path``; one-line errors naming the file (unreadable, not UTF-8, invalid JSON)."""
+    try:
+        return json.loads(_load_text(path))
     except json.JSONDecodeError as err:
         raise DatasetError(
-            f"{path} is not valid JSON ({err.msg} at line {err.lineno}); repair the file"
-        ) from err
+            f"{path} is not valid JSON ({err.msg} at line {err.lineno} column {err.colno}); repair the file"
+        ) from None
+    except RecursionError:
+        raise DatasetError(f"{path} is nested too deeply to be a LeRobot metadata file; restore it") from None
+
+
+def _load_jsonl_lines(path: Path) -> list[tuple[int, dict]]:
+    """``(line number, object)`` for every non-empty line of a JSON-lines file."""
+    entries = []
+    for lineno, line in enumerate(_load_text(path).splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            value = json.loads(line)
+        except json.JSONDecodeError as err:
+            raise DatasetError(
+                f"{path} line {lineno} is not valid JSON ({err.msg} at column {err.colno}); repair the line"
+            ) from None
+        except RecursionError:
+            raise DatasetError(f"{path} line {lineno} is nested too deeply; repair the line") from None
+        if not isinstance(value, dict):
+            raise DatasetError(f"{path} line {lineno} is not a JSON object; repair the line")
+        entries.append((lineno, value))
+    return entries
 
 
 def _load_jsonl(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [value for _, value in _load_jsonl_lines(path)]
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    """``pq.read_table`` with a one-line error naming the file (truncated, garbled, not parquet...)."""
+    try:
+        return pq.read_table(path)
+    except KeyboardInterrupt:
+        raise
+    except Exception as err:  # pyarrow raises OSError, ArrowInvalid, ArrowTypeError... for a damaged file
+        detail = re.sub(r"^Could not open Parquet input source '.*?': ", "", _one_line(err, 1000))
+        raise DatasetError(
+            f"{path} is not a readable parquet file ({detail[:100]}); re-download or re-export it"
+        ) from None
+
+
+def _check_same_schema(root: Path, tables: list[tuple[str, pa.Table]]) -> None:
+    """Every data file has the first file's columns and types (else concatenation would mix or fail)."""
+    first_rel, first = tables[0]
+    reference = first.schema.remove_metadata()
+    for rel, table in tables[1:]:
+        schema = table.schema.remove_metadata()
+        if schema.equals(reference):
+            continue
+        missing = [n for n in reference.names if n not in schema.names]
+        extra = [n for n in schema.names if n not in reference.names]
+        if missing or extra:
+            what = f"lacks column '{missing[0]}'" if missing else f"has an extra column '{extra[0]}'"
+        else:
+            name = next(n for n in reference.names if schema.field(n).type != reference.field(n).type)
+            what = f"column '{name}' is {schema.field(name).type}, not {reference.field(name).type}"
+        raise DatasetError(
+            f"{root / rel}: {what} (as in {first_rel}); every data file needs the same columns and types"
+        )
 
 
 def _concat(tables: list[pa.Table]) -> pa.Table:
@@ -173,7 +266,14 @@ def detect_version(root: Path) -> str:
         raise DatasetError(
             f"{root} is not a LeRobot dataset (no meta/info.json); pass the dataset's root folder"
         )
-    version = str(_load_json(info_path).get("codebase_version", "unknown"))
+    info = _load_json(info_path)
+    if not isinstance(info, dict):
+        raise DatasetError(f"{info_path} holds a JSON {type(info).__name__}, not an object; restore the file")
+    if "codebase_version" not in info:
+        raise DatasetError(
+            f'{info_path} has no codebase_version; add the dataset\'s version ("codebase_version": "v3.0")'
+        )
+    version = " ".join(str(info["codebase_version"]).split())[:40]
     if version not in SUPPORTED_VERSIONS:
         raise DatasetError(
             f"{root} is a LeRobot {version} dataset; supported versions are {', '.join(SUPPORTED_VERSIONS)} "
@@ -183,87 +283,299 @@ def detect_version(root: Path) -> str:
 
 
 def read_dataset(root: str | Path) -> SourceDataset:
-    """Read the tabular part of the LeRobot dataset at ``root`` (v3.0 or v2.1), without touching it."""
+    """Read the tabular part of the LeRobot dataset at ``root`` (v3.0 or v2.1), without touching it.
+
+    The result is checked as a whole (:func:`pacer_curate.validate.check_structure`): inconsistencies the
+    rows settle are repaired and listed in ``warnings``; anything else raises a one-line DatasetError.
+    """
+    from pacer_curate.validate import check_structure
+
     root = Path(root)
     version = detect_version(root)
     reader = _read_v30 if version == V30 else _read_v21
     try:
-        return reader(root)
+        src = reader(root)
+        check_structure(src)
     except (DatasetError, KeyboardInterrupt):
         raise
-    except (OSError, KeyError, pa.ArrowException) as err:
+    except Exception as err:  # not foreseen by the checks: still one line naming IN
         raise DatasetError(
-            f"{root} is not a readable LeRobot {version} dataset ({type(err).__name__}: {err})"
+            f"{root}: could not read this LeRobot {version} dataset ({_one_line(err)}); check its meta/ and "
+            "data/ files (--debug shows where it failed)"
         ) from err
+    return src
+
+
+_V30_DATA_FILE = re.compile(r"data/chunk-\d+/file-\d+\.parquet")
+
+
+def _template_matches(template: Any, expected: list[tuple[str, dict]]) -> bool:
+    """Whether ``template.format(**fields) == path`` for every ``(path, fields)``."""
+    if not isinstance(template, str):
+        return False
+    try:
+        return all(template.format(**fields) == path for path, fields in expected)
+    except (KeyError, IndexError, ValueError, TypeError, AttributeError):
+        return False
 
 
 def _read_v30(root: Path) -> SourceDataset:
-    info = _load_json(root / "meta" / "info.json")
-    paths = sorted((root / "data").glob("*/*.parquet"))
+    from pacer_curate.validate import check_info, check_template
+
+    info_path = root / "meta" / "info.json"
+    info = _load_json(info_path)
+    warnings = check_info(info, info_path, V30)
+    paths = sorted((root / "data").glob("*/*.parquet"))  # the files LeRobot itself loads, in its order
     if not paths:
         raise DatasetError(
             f"{root} has no data/chunk-*/file-*.parquet files; the dataset is empty or incomplete"
         )
     tables, files, start = [], [], 0
     for path in paths:
-        table = pq.read_table(path)
-        tables.append(table)
-        files.append(DataFile(str(path.relative_to(root)), start, start + table.num_rows))
+        rel = path.relative_to(root).as_posix()
+        if not _V30_DATA_FILE.fullmatch(rel):
+            raise DatasetError(
+                f"{path} is not named data/chunk-NNN/file-NNN.parquet as LeRobot v3.0 names data files; "
+                "rename it or move it out of data/"
+            )
+        table = _read_parquet(path)
+        tables.append((rel, table))
+        files.append(DataFile(rel, start, start + table.num_rows))
         start += table.num_rows
+    _check_same_schema(root, tables)
+    located = [
+        (f.rel_path, dict(zip(("chunk_index", "file_index"), _chunk_file(f.rel_path), strict=True)))
+        for f in files
+    ]
+    if not _template_matches(info.get("data_path"), located):
+        warnings.append(
+            f"{info_path}: data_path {_short(info.get('data_path'))} does not point at the data files; "
+            f"set it to LeRobot's {DATA_PATH}"
+        )
+        info["data_path"] = DATA_PATH
+
     ep_paths = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
     if not ep_paths:
         raise DatasetError(f"{root} has no meta/episodes/*/*.parquet; the dataset was not finalized")
-    episodes = _concat([pq.read_table(p) for p in ep_paths])
-    episodes = episodes.sort_by("episode_index")
-    tasks = pq.read_table(root / "meta" / "tasks.parquet")
+    try:
+        episodes = _concat([_read_parquet(p) for p in ep_paths])
+    except pa.ArrowException as err:
+        raise DatasetError(
+            f"{root / 'meta' / 'episodes'}: the episode files have incompatible columns ({_one_line(err)}); "
+            "re-export the dataset"
+        ) from None
+    tasks_path = root / "meta" / "tasks.parquet"
+    if not tasks_path.is_file():
+        raise DatasetError(f"{tasks_path} is missing; restore it (every LeRobot v3.0 dataset has one)")
+    tasks = _read_parquet(tasks_path)
     stats_path = root / "meta" / "stats.json"
-    stats = _stats_to_numpy(_load_json(stats_path)) if stats_path.is_file() else {}
+    stats = _stats_to_numpy(_load_json(stats_path), stats_path) if stats_path.is_file() else {}
     videos = []
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
+    template = info.get("video_path") or VIDEO_PATH
     for key in video_keys:
         chunk_col, file_col = f"videos/{key}/chunk_index", f"videos/{key}/file_index"
-        if chunk_col not in episodes.column_names:
-            continue
-        pairs = sorted(
-            set(
-                zip(
-                    episodes.column(chunk_col).to_pylist(), episodes.column(file_col).to_pylist(), strict=True
-                )
+        if chunk_col not in episodes.column_names or file_col not in episodes.column_names:
+            raise DatasetError(
+                f"{info_path}: declares the video feature '{key}' but meta/episodes has no {chunk_col} / "
+                f"{file_col} columns; remove the feature or restore the episode table"
             )
+        pairs = set(
+            zip(episodes.column(chunk_col).to_pylist(), episodes.column(file_col).to_pylist(), strict=True)
         )
-        template = info.get("video_path") or VIDEO_PATH
-        for chunk, file in pairs:
-            rel = template.format(video_key=key, chunk_index=chunk, file_index=file)
+        if not all(isinstance(v, int) and v >= 0 for pair in pairs for v in pair):
+            raise DatasetError(
+                f"{root / 'meta' / 'episodes'}: {chunk_col} / {file_col} hold values that are not "
+                "non-negative integers; re-export the dataset"
+            )
+        for chunk, file in sorted(pairs):
+            fields = {"video_key": key, "chunk_index": chunk, "file_index": file}
+            rel = check_template(template, fields, info_path, "video_path", VIDEO_PATH)
             videos.append(VideoFile(root / rel, rel))
-    return SourceDataset(root, V30, info, _concat(tables), files, episodes, tasks, stats, videos)
+    return SourceDataset(
+        root,
+        V30,
+        info,
+        _concat([t for _, t in tables]),
+        files,
+        episodes,
+        tasks,
+        stats,
+        videos,
+        input_files=[DataFile(f.rel_path, f.start, f.stop) for f in files],
+        warnings=warnings,
+    )
+
+
+V21_DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+V21_VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
+
+
+def _v21_episodes(path: Path) -> tuple[list[dict], list[str]]:
+    """meta/episodes.jsonl sorted by episode_index; identical repeated lines dropped (warning)."""
+    from pacer_curate.validate import short
+
+    by_index: dict[int, dict] = {}
+    repeated = []
+    for lineno, entry in _load_jsonl_lines(path):
+        idx = entry.get("episode_index")
+        if not isinstance(idx, int) or isinstance(idx, bool) or idx < 0:
+            raise DatasetError(
+                f"{path} line {lineno}: episode_index is {short(idx)}, not an integer >= 0; fix the line"
+            )
+        if idx in by_index:
+            if entry != by_index[idx]:
+                raise DatasetError(
+                    f"{path} line {lineno}: episode {idx} is listed again with different contents; keep one "
+                    "line per episode"
+                )
+            repeated.append(idx)
+            continue
+        by_index[idx] = entry
+    if not by_index:
+        raise DatasetError(f"{path} lists no episodes; the dataset is empty or incomplete")
+    warnings = []
+    if repeated:
+        warnings.append(
+            f"{path}: episode(s) {sorted(set(repeated))} listed more than once; kept one line each"
+        )
+    return [by_index[i] for i in sorted(by_index)], warnings
+
+
+def _v21_tasks(path: Path) -> list[dict]:
+    """meta/tasks.jsonl sorted by task_index; identical repeated lines dropped."""
+    from pacer_curate.validate import short
+
+    by_index: dict[int, dict] = {}
+    for lineno, entry in _load_jsonl_lines(path):
+        idx, task = entry.get("task_index"), entry.get("task")
+        if not isinstance(idx, int) or isinstance(idx, bool) or idx < 0 or not isinstance(task, str):
+            raise DatasetError(
+                f"{path} line {lineno}: needs an integer task_index and a task string (got {short(idx)}, "
+                f"{short(task)}); fix the line"
+            )
+        if idx in by_index and by_index[idx]["task"] != task:
+            raise DatasetError(
+                f"{path} line {lineno}: task_index {idx} is listed again with another task; keep one line "
+                "per task"
+            )
+        by_index[idx] = entry
+    return [by_index[i] for i in sorted(by_index)]
+
+
+def _v21_data_files(root: Path, info: dict, legacy: list[dict], warnings: list[str]) -> dict[int, Path]:
+    """The parquet file of each listed episode (data_path, else the standard v2.1 template)."""
+    from pacer_curate.validate import check_template
+
+    info_path = root / "meta" / "info.json"
+    chunks_size = int(info["chunks_size"])
+
+    def fields(idx: int) -> dict:
+        return {"episode_chunk": idx // chunks_size, "episode_index": idx}
+
+    def locate(template: Any) -> dict[int, Path] | None:
+        if not isinstance(template, str):
+            return None
+        try:
+            paths = {e["episode_index"]: root / template.format(**fields(e["episode_index"])) for e in legacy}
+        except (KeyError, IndexError, ValueError, TypeError, AttributeError):
+            return None
+        return paths if all(p.is_file() for p in paths.values()) else None
+
+    given = info.get("data_path", V21_DATA_PATH)
+    paths = locate(given)
+    if paths is None and given != V21_DATA_PATH and (paths := locate(V21_DATA_PATH)) is not None:
+        warnings.append(
+            f"{info_path}: data_path {_short(given)} does not point at the episode files; used the standard "
+            f"{V21_DATA_PATH}"
+        )
+    if paths is None:
+        check_template(given, fields(legacy[0]["episode_index"]), info_path, "data_path", V21_DATA_PATH)
+        for e in legacy:
+            path = root / given.format(**fields(e["episode_index"]))
+            if not path.is_file():
+                raise DatasetError(
+                    f"{path} is missing (episode {e['episode_index']} is listed in meta/episodes.jsonl); "
+                    "restore the file or delete the episode's line"
+                )
+    known = {p.resolve() for p in paths.values()}
+    for path in sorted((root / "data").rglob("*.parquet")):
+        if path.resolve() not in known:
+            raise DatasetError(
+                f"{path} is not listed in meta/episodes.jsonl (is a line missing?); add the episode's line "
+                "or delete the file"
+            )
+    return paths
+
+
+def _short(value: Any) -> str:
+    from pacer_curate.validate import short
+
+    return short(value, 80)
 
 
 def _read_v21(root: Path) -> SourceDataset:
-    """v2.1: data/chunk-*/episode_*.parquet, meta/episodes.jsonl, tasks.jsonl, episodes_stats.jsonl."""
-    info = _load_json(root / "meta" / "info.json")
+    """v2.1: data/chunk-*/episode_*.parquet, meta/episodes.jsonl, tasks.jsonl, episodes_stats.jsonl.
+
+    Episode lengths come from the episode files (a disagreeing ``length`` line is a warning).
+    """
+    from pacer_curate.validate import check_info, check_template
+
+    info_path = root / "meta" / "info.json"
+    info = _load_json(info_path)
+    warnings = check_info(info, info_path, V21)
     for name in ("episodes.jsonl", "tasks.jsonl"):
         if not (root / "meta" / name).is_file():
             raise DatasetError(f"{root} is a v2.1 dataset without meta/{name}; the dataset is incomplete")
-    legacy = sorted(_load_jsonl(root / "meta" / "episodes.jsonl"), key=lambda e: e["episode_index"])
-    chunks_size = int(info.get("chunks_size", DEFAULT_CHUNK_SIZE))
-    data_template = (
-        info.get("data_path") or "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
-    )
-    tables = []
+    legacy, repeated = _v21_episodes(root / "meta" / "episodes.jsonl")
+    warnings += repeated
+    chunks_size = int(info["chunks_size"])
+    data_paths = _v21_data_files(root, info, legacy, warnings)
+    tables, input_files, start, wrong_length = [], [], 0, []
     for ep in legacy:
-        idx = ep["episode_index"]
-        path = root / data_template.format(episode_chunk=idx // chunks_size, episode_index=idx)
-        if not path.is_file():
+        idx, path = ep["episode_index"], data_paths[ep["episode_index"]]
+        table = _read_parquet(path)
+        rel = path.relative_to(root).as_posix()
+        if "episode_index" not in table.column_names:
             raise DatasetError(
-                f"{root}: episode {idx} is listed in meta/episodes.jsonl but {path} is missing"
+                f"{path}: has no 'episode_index' column; LeRobot datasets need timestamp, frame_index, "
+                "episode_index, index and task_index; re-export the dataset with LeRobot"
             )
-        tables.append(pq.read_table(path))
-    table = _concat(tables)
+        column = table.column("episode_index")
+        if not pa.types.is_integer(column.type):
+            raise DatasetError(
+                f"{path}: column 'episode_index' holds {column.type} values; LeRobot stores episode_index as "
+                "one int64 per frame; rewrite the column"
+            )
+        if table.num_rows:
+            found = sorted(v for v in set(column.to_pylist()) if v is not None)
+            if found != [idx]:
+                raise DatasetError(
+                    f"{path}: holds frames with episode_index {found[:5]} but meta/episodes.jsonl lists this "
+                    f"file as episode {idx}; fix episode_index in the file"
+                )
+        if ep.get("length") != table.num_rows:
+            wrong_length.append(idx)
+        tables.append((rel, table))
+        input_files.append(DataFile(rel, start, start + table.num_rows))
+        start += table.num_rows
+    _check_same_schema(root, tables)
+    if wrong_length:
+        warnings.append(
+            f"{root / 'meta' / 'episodes.jsonl'}: the length of episode(s) {wrong_length[:8]} disagrees with "
+            "their episode files; used the files"
+        )
+    table = _concat([t for _, t in tables])
+    lengths = [f.stop - f.start for f in input_files]
 
     stats_path = root / "meta" / "episodes_stats.jsonl"
     ep_stats = {}
+    listed = {ep["episode_index"] for ep in legacy}
     if stats_path.is_file():
-        ep_stats = {e["episode_index"]: _stats_to_numpy(e["stats"]) for e in _load_jsonl(stats_path)}
+        for lineno, entry in _load_jsonl_lines(stats_path):
+            idx = entry.get("episode_index")
+            if idx in listed and not isinstance(idx, bool):
+                ep_stats[idx] = _stats_to_numpy(entry.get("stats"), f"{stats_path} line {lineno}")
 
     new_info = _v30_info(info)
     files = _partition_by_episode(table, int(new_info["data_files_size_in_mb"]), chunks_size)
@@ -271,18 +583,16 @@ def _read_v21(root: Path) -> SourceDataset:
     for i, f in enumerate(files):
         file_of_row[f.start : f.stop] = i
     video_keys = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
-    video_template = (
-        info.get("video_path")
-        or "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
-    )
+    video_template = info.get("video_path") or V21_VIDEO_PATH
     rows, videos, start = [], [], 0
-    for ep in legacy:
-        idx, length = ep["episode_index"], int(ep["length"])
-        f = files[file_of_row[start]] if length else files[-1]
+    for ep, length in zip(legacy, lengths, strict=True):
+        idx = ep["episode_index"]
+        f = files[file_of_row[start]] if length and start < len(file_of_row) else files[-1]
         chunk, file = _chunk_file(f.rel_path)
+        tasks = ep.get("tasks")
         row = {
             "episode_index": idx,
-            "tasks": list(ep.get("tasks", [])),
+            "tasks": [str(t) for t in tasks] if isinstance(tasks, list) else [],
             "length": length,
             "data/chunk_index": chunk,
             "data/file_index": file,
@@ -291,9 +601,8 @@ def _read_v21(root: Path) -> SourceDataset:
         }
         for key in video_keys:  # one v3.0 video file per v2.1 episode file: the mp4 stays byte-identical
             v_chunk, v_file = idx // chunks_size, idx % chunks_size
-            src = root / video_template.format(
-                episode_chunk=idx // chunks_size, video_key=key, episode_index=idx
-            )
+            fields = {"episode_chunk": idx // chunks_size, "video_key": key, "episode_index": idx}
+            src = root / check_template(video_template, fields, info_path, "video_path", V21_VIDEO_PATH)
             videos.append(
                 VideoFile(src, VIDEO_PATH.format(video_key=key, chunk_index=v_chunk, file_index=v_file))
             )
@@ -312,22 +621,40 @@ def _read_v21(root: Path) -> SourceDataset:
         start += length
     episodes = pa.Table.from_pylist(rows)
 
-    legacy_tasks = sorted(_load_jsonl(root / "meta" / "tasks.jsonl"), key=lambda t: t["task_index"])
+    legacy_tasks = _v21_tasks(root / "meta" / "tasks.jsonl")
     tasks = pa.Table.from_pandas(
         pd.DataFrame(
-            {"task_index": [t["task_index"] for t in legacy_tasks]},
+            {"task_index": pd.array([t["task_index"] for t in legacy_tasks], dtype="int64")},
             index=pd.Index([t["task"] for t in legacy_tasks], name="task"),
         )
     )
     if ep_stats:
         from lerobot.datasets.compute_stats import aggregate_stats
 
-        stats = aggregate_stats([ep_stats[i] for i in sorted(ep_stats)])
+        try:
+            stats = aggregate_stats([ep_stats[i] for i in sorted(ep_stats)])
+        except (ValueError, TypeError, KeyError, IndexError) as err:
+            raise DatasetError(
+                f"{stats_path}: the per-episode statistics cannot be combined ({_one_line(err)}); repair the "
+                "file or delete it (it is optional)"
+            ) from None
     elif (root / "meta" / "stats.json").is_file():
-        stats = _stats_to_numpy(_load_json(root / "meta" / "stats.json"))
+        stats = _stats_to_numpy(_load_json(root / "meta" / "stats.json"), root / "meta" / "stats.json")
     else:
         stats = {}
-    return SourceDataset(root, V21, new_info, table, files, episodes, tasks, stats, videos)
+    return SourceDataset(
+        root,
+        V21,
+        new_info,
+        table,
+        files,
+        episodes,
+        tasks,
+        stats,
+        videos,
+        input_files=input_files,
+        warnings=warnings,
+    )
 
 
 def _v30_info(info: dict) -> dict:
@@ -371,12 +698,27 @@ def _chunk_file(rel_path: str) -> tuple[int, int]:
     return int(parts[-2].split("-")[1]), int(parts[-1].split("-")[1].split(".")[0])
 
 
-def _stats_to_numpy(stats: dict) -> dict[str, dict[str, np.ndarray]]:
-    return {
-        k: {s: np.atleast_1d(np.asarray(v)) for s, v in d.items()}
-        for k, d in stats.items()
-        if isinstance(d, dict)
-    }
+def _stats_to_numpy(stats: Any, where: Path | str = "stats") -> dict[str, dict[str, np.ndarray]]:
+    """Statistics read from JSON as numpy arrays; a one-line error naming ``where`` for non-numbers."""
+    if not isinstance(stats, dict):
+        raise DatasetError(f"{where}: the statistics are not a JSON object; restore the file")
+    out = {}
+    for key, feature_stats in stats.items():
+        if not isinstance(feature_stats, dict):
+            continue
+        out[key] = {}
+        for stat, value in feature_stats.items():
+            try:
+                arr = np.atleast_1d(np.asarray(value))
+            except ValueError:
+                arr = np.asarray(["ragged"])
+            if arr.dtype.kind not in "iuf":
+                raise DatasetError(
+                    f"{where}: the '{stat}' statistic of '{key}' is {_short(value)}, not numbers; restore "
+                    "the file (or delete it: statistics are optional)"
+                )
+            out[key][stat] = arr
+    return out
 
 
 def fingerprint(root: Path, *, hash_videos: bool = False) -> str:
@@ -403,14 +745,94 @@ class NewFeature:
     feature: dict
 
 
-def episode_stats(values: np.ndarray, feature: dict, bounds: list[tuple[int, int]]) -> list[dict]:
-    """Per-episode LeRobot stats (``compute_episode_stats``) of one numeric column."""
-    from lerobot.datasets.compute_stats import compute_episode_stats
+QUANTILE_BINS = 5000
+"""Histogram bins of LeRobot's ``RunningQuantileStats`` (its quantiles are histogram interpolations)."""
+_STATS_BLOCK = 4_000_000
+"""Bound on the (episodes x quantiles x frames x dims) comparisons of one block of equal-length episodes."""
 
+
+def episode_stats(values: np.ndarray, feature: dict, bounds: list[tuple[int, int]]) -> list[dict]:
+    """Per-episode LeRobot stats (``compute_episode_stats``) of one numeric column, the same floats.
+
+    LeRobot builds a 5000-bin histogram per dimension and episode and interpolates q01..q99 in it: ~5-15 ms
+    an episode, minutes for thousands. :func:`_episode_stat_blocks` computes the same numbers for blocks of
+    equal-length episodes at once from the sorted frames: the histogram's cumulative count below an edge is
+    the number of values below it, so only the few edges the quantiles need are formed (with
+    ``np.linspace``'s arithmetic). One-frame episodes, and any block the fast path cannot place exactly,
+    use LeRobot's own function.
+    """
     values = np.asarray(values, dtype=np.float64)
     values = values.reshape(len(values), -1)
+    start = np.array([a for a, _ in bounds], dtype=np.int64)
+    length = np.array([b - a for a, b in bounds], dtype=np.int64)
+    out: list[dict | None] = [{} if n <= 0 else None for n in length]
+    for n in np.unique(length[length >= 2]):
+        ids = np.flatnonzero(length == n)
+        step = max(1, _STATS_BLOCK // int(n * values.shape[1] * 5))
+        for c in range(0, ids.size, step):
+            block = ids[c : c + step]
+            stats = _episode_stat_blocks(values[start[block, None] + np.arange(n)])
+            if stats is not None:  # else: LeRobot below
+                for e, s in zip(block, stats, strict=True):
+                    out[e] = s
+    for e in np.flatnonzero([s is None for s in out]):  # one frame (or no exact placement): LeRobot
+        from lerobot.datasets.compute_stats import compute_episode_stats
+
+        out[e] = compute_episode_stats({"x": values[start[e] : start[e] + length[e]]}, {"x": feature})["x"]
+    return [s if s is not None else {} for s in out]
+
+
+def _episode_stat_blocks(batch: np.ndarray) -> list[dict] | None:
+    """``RunningQuantileStats().update(x)`` then ``get_statistics()`` (LeRobot 0.6) for each episode x of an
+    (episodes, frames >= 2, dims) block; None if a quantile's bin could not be placed exactly.
+    """
+    from lerobot.datasets.compute_stats import DEFAULT_QUANTILES
+
+    count = batch.shape[1]
+    mean = np.mean(batch, axis=1)  # per episode: the same arithmetic as np.mean(x, axis=0)
+    mean_sq = np.mean(batch**2, axis=1)
+    lo, hi = np.min(batch, axis=1), np.max(batch, axis=1)
+    mean += (np.mean(batch, axis=1) - mean) * (count / count)  # LeRobot's running update (turns -0.0 to 0)
+    mean_sq += (np.mean(batch**2, axis=1) - mean_sq) * (count / count)
+    std = np.sqrt(np.maximum(0, mean_sq - mean**2))
+    start, stop = (lo - 1e-10)[:, None], (hi + 1e-10)[:, None]  # the histogram's range, padded by LeRobot
+    step = (stop - start) / QUANTILE_BINS  # np.linspace: edge j = j * step + start, the last one = stop
+    ordered = np.sort(batch, axis=1)
+
+    def edge(j: np.ndarray) -> np.ndarray:
+        return np.where(j >= QUANTILE_BINS, stop, j * step + start)
+
+    def below(e: np.ndarray) -> np.ndarray:  # cumulative histogram counts: values < e, per quantile
+        return np.sum(ordered[:, None, :, :] < e[:, :, None, :], axis=2).astype(np.float64)
+
+    target = np.array([q * count for q in DEFAULT_QUANTILES])[None, :, None]
+    reach = np.maximum(np.ceil(target[0, :, 0]).astype(np.int64), 1) - 1
+    v = ordered[:, reach, :]  # (episodes, quantiles, dims): where the histogram's count reaches the target
+    # j = the first edge above v; the quantile's bin is j - 1 (at most the last bin)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        guess = np.floor((v - start) / step) + 1
+    j = np.clip(np.where(np.isfinite(guess), guess, QUANTILE_BINS), 1, QUANTILE_BINS)
+    for _ in range(16):
+        down = (j > 1) & (edge(j - 1) > v)
+        up = (j < QUANTILE_BINS) & (edge(j) <= v)
+        if not (down.any() or up.any()):
+            break
+        j = np.where(down, j - 1, np.where(up, j + 1, j))
+    else:
+        return None
+    idx = j - 1
+    before = np.where(idx > 0, below(edge(idx)), 0.0)
+    upto = np.where(idx < QUANTILE_BINS - 1, below(edge(idx + 1)), float(count))
+    in_bin = upto - before
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = edge(idx) + (target - before) / in_bin * (edge(idx + 1) - edge(idx))
+    quantile = np.where(idx == 0, start, np.where(in_bin == 0, edge(idx), inside))
+    keys = [f"q{int(q * 100):02d}" for q in DEFAULT_QUANTILES]
+    counts = np.array([count])
     return [
-        compute_episode_stats({"x": values[a:b]}, {"x": feature})["x"] if b > a else {} for a, b in bounds
+        {"min": lo[e], "max": hi[e], "mean": mean[e], "std": std[e], "count": counts.copy()}
+        | dict(zip(keys, quantile[e], strict=True))
+        for e in range(batch.shape[0])
     ]
 
 
@@ -420,15 +842,19 @@ def write_curated(
     columns: dict[str, NewFeature],
     *,
     extra_files: dict[str, bytes] | None = None,
+    link_videos: bool = True,
     progress: bool = False,
 ) -> dict:
     """Write ``src`` plus ``columns`` as a LeRobot v3.0 dataset into the (empty) directory ``tmp``.
 
     A column whose name exists in ``src`` replaces it in place (same arrow type); others are appended.
     Stats (global ``meta/stats.json`` and per-episode ``stats/*`` in ``meta/episodes``) are recomputed for
-    every written column. Videos are hard-linked when possible, else copied; missing ones are reported.
+    every written column. Videos are hard-linked when possible (``link_videos``), else copied; missing ones
+    are reported.
     Returns ``{"videos": {"linked": n, "copied": n, "missing": [paths]}}``.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from datasets import Features
     from lerobot.datasets.compute_stats import aggregate_stats
     from lerobot.datasets.feature_utils import get_hf_features_from_features
@@ -452,11 +878,23 @@ def write_curated(
     )
     hf_features = Features({k: v for k, v in hf_features.items() if k in table.column_names})
     schema_meta = {b"huggingface": json.dumps({"info": {"features": hf_features.to_dict()}}).encode()}
-    for f in tqdm(src.data_files, desc="write data", disable=not progress, leave=False):
+
+    def write_file(f: DataFile) -> None:
         part = table.slice(f.start, f.stop - f.start).replace_schema_metadata(schema_meta)
         path = tmp / f.rel_path
         path.parent.mkdir(parents=True, exist_ok=True)
         write_table_one_row_group_per_episode(part, path)
+
+    # data files are independent and pyarrow writes without the GIL: a few at a time (same bytes)
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1, len(src.data_files)))) as pool:
+        for _ in tqdm(
+            pool.map(write_file, src.data_files),
+            total=len(src.data_files),
+            desc="write data",
+            disable=not progress,
+            leave=False,
+        ):
+            pass
 
     # per-episode and global stats of the written columns
     episodes = src.episodes
@@ -497,11 +935,13 @@ def write_curated(
         path = tmp / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(content)
-    return {"videos": carry_videos(src.videos, tmp, progress=progress)}
+    return {"videos": carry_videos(src.videos, tmp, link=link_videos, progress=progress)}
 
 
-def carry_videos(videos: list[VideoFile], out: Path, *, progress: bool = False) -> dict:
-    """Hard-link (or copy) every existing video into ``out``; byte-identical either way."""
+def carry_videos(videos: list[VideoFile], out: Path, *, link: bool = True, progress: bool = False) -> dict:
+    """Hard-link (``link``, where the file system allows) or copy every existing video into ``out``.
+
+    Byte-identical either way; a hard link shares the file with IN, so editing it in OUT edits IN."""
     from tqdm import tqdm
 
     report: dict = {"linked": 0, "copied": 0, "missing": []}
@@ -512,6 +952,8 @@ def carry_videos(videos: list[VideoFile], out: Path, *, progress: bool = False) 
         dst = out / video.dst
         dst.parent.mkdir(parents=True, exist_ok=True)
         try:
+            if not link:
+                raise OSError("copy requested")
             os.link(video.src, dst)
             report["linked"] += 1
         except OSError:
@@ -521,20 +963,117 @@ def carry_videos(videos: list[VideoFile], out: Path, *, progress: bool = False) 
 
 
 def _serialize(stats: dict) -> dict:
-    return {k: {s: np.asarray(v).tolist() for s, v in d.items()} for k, d in stats.items()}
+    """Statistics as JSON-ready lists, keys sorted: identical runs write identical meta/stats.json bytes
+    (LeRobot's ``aggregate_stats`` builds its dict from a set)."""
+    return {
+        k: {s: np.asarray(v).tolist() for s, v in sorted(stats[k].items())} for k in sorted(stats, key=str)
+    }
 
 
 # ---------------------------------------------------------------------------------------- output safety
 
+TMP_SUFFIX = ".pacer-tmp"
+BACKUP_TAG = ".pacer-old-"
+PIDLESS_STALE_S = 15 * 60
+"""Leftovers of versions that did not record their process id count as stale once this old."""
+NAME_MAX = 255
 
-def check_output_location(src: Path, out: Path, *, overwrite: bool) -> None:
-    """Refuse OUT == IN, OUT inside IN, IN inside OUT, and an existing OUT without ``overwrite``."""
-    src, out = src.resolve(), out.resolve()
-    if out == src:
+
+def _tmp_pattern(name: str) -> re.Pattern:
+    # .NAME.<pid>-<mkdtemp's 8 characters>.pacer-tmp (older versions: no "<pid>-")
+    return re.compile(rf"\.{re.escape(name)}\.(?:(?P<pid>\d+)-)?[a-z0-9_]{{8}}{re.escape(TMP_SUFFIX)}")
+
+
+def _backup_pattern(name: str) -> re.Pattern:
+    # .NAME.pacer-old-<pid>-<8 hex> (older versions: no "<pid>-")
+    return re.compile(rf"\.{re.escape(name)}{re.escape(BACKUP_TAG)}(?:(?P<pid>\d+)-)?[0-9a-f]{{8}}")
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (a zombie counts as gone)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # exists but is not ours, or not checkable: assume in use
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in ("Z", "X")
+
+
+def stale_leftovers(out: Path) -> list[Path]:
+    """Temporary and backup folders that a killed run left beside ``out``.
+
+    Only folders named like ours (``.NAME.<pid>-XXXXXXXX.pacer-tmp``, ``.NAME.pacer-old-<pid>-XXXXXXXX``)
+    whose process is gone; those of older versions (no pid in the name) once older than 15 minutes.
+    """
+    out = Path(out).absolute()
+    if not out.parent.is_dir():
+        return []
+    patterns = (_tmp_pattern(out.name), _backup_pattern(out.name))
+    found = []
+    try:
+        entries = list(out.parent.iterdir())
+    except OSError:
+        return []
+    for entry in entries:
+        match = next((m for p in patterns if (m := p.fullmatch(entry.name))), None)
+        if match is None or entry.is_symlink() or not entry.is_dir():
+            continue
+        pid = match.group("pid")
+        if pid is not None:
+            stale = not _process_alive(int(pid))
+        else:
+            try:
+                stale = time.time() - entry.stat().st_mtime > PIDLESS_STALE_S
+            except OSError:
+                stale = False
+        if stale:
+            found.append(entry)
+    return sorted(found)
+
+
+def remove_stale_leftovers(out: Path) -> int:
+    """Remove :func:`stale_leftovers` of ``out``; returns how many were removed."""
+    removed = 0
+    for path in stale_leftovers(out):
+        shutil.rmtree(path, ignore_errors=True)
+        removed += not path.exists()
+    return removed
+
+
+def _write_target(out: Path) -> Path:
+    """Where OUT's folder really goes: a symlinked OUT is replaced at its target (the link stays)."""
+    out = Path(out).absolute()
+    return out.resolve() if out.is_symlink() else out
+
+
+def check_output_location(src: Path, out: Path, *, overwrite: bool) -> int:
+    """Refuse every OUT that cannot be written, before any computation; remove a killed run's leftovers.
+
+    Refused (one-line DatasetError): OUT == IN, OUT inside IN, IN inside OUT, an existing OUT without
+    ``overwrite``, an existing OUT that is not a directory, a dangling symlink (OUT or a parent), a parent
+    that is not a directory or not writable, a name too long for the temporary folder. Missing parents are
+    fine (they are created). Returns the number of stale temporary/backup folders removed beside OUT.
+    """
+    src, out = Path(src), Path(out).absolute()
+    if out.is_symlink() and not out.exists():
+        raise DatasetError(
+            f"output {out} is a dangling symlink (to {os.readlink(out)}); remove it or choose another OUT"
+        )
+    src_real, out_real = src.resolve(), out.resolve()
+    if out_real == src_real:
         raise DatasetError(f"output {out} is the input; pass a different OUT (the input is never modified)")
-    if src in out.parents:
-        raise DatasetError(f"output {out} is inside the input {src}; write OUT outside the input dataset")
-    if out in src.parents:
+    if src_real in out_real.parents:
+        raise DatasetError(
+            f"output {out} is inside the input {src_real}; write OUT outside the input dataset"
+        )
+    if out_real in src_real.parents:
         raise DatasetError(f"input {src} is inside the output {out}; writing OUT would destroy the input")
     if out.exists() and not overwrite:
         raise DatasetError(
@@ -542,6 +1081,24 @@ def check_output_location(src: Path, out: Path, *, overwrite: bool) -> None:
         )
     if out.exists() and not out.is_dir():
         raise DatasetError(f"output {out} exists and is not a directory; remove it or choose another OUT")
+    target = _write_target(out)
+    parent = target.parent
+    while not parent.exists():
+        if parent.is_symlink():
+            raise DatasetError(
+                f"output folder {parent} is a dangling symlink (to {os.readlink(parent)}); fix the link or "
+                "choose another OUT"
+            )
+        parent = parent.parent
+    if not parent.is_dir():
+        raise DatasetError(f"cannot create output {out}: {parent} is not a directory; choose another OUT")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise DatasetError(
+            f"cannot create output {out}: {parent} is not writable; choose another OUT or fix its permissions"
+        )
+    if len(f".{target.name}.{os.getpid()}-12345678{TMP_SUFFIX}") > NAME_MAX:
+        raise DatasetError(f"output name {target.name[:40]}... is too long for this file system; shorten it")
+    return remove_stale_leftovers(target)
 
 
 @contextmanager
@@ -549,11 +1106,14 @@ def atomic_directory(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
     """Yield an empty temporary directory beside ``out``; rename it to ``out`` on success.
 
     On any exception (KeyboardInterrupt included) the temporary directory is removed and ``out`` is left
-    as it was. With ``overwrite``, an existing ``out`` is replaced only after the new one is complete.
+    as it was. With ``overwrite``, an existing ``out`` is replaced only after the new one is complete; a
+    symlinked ``out`` is replaced at its target (the link stays). The temporary and backup names carry
+    this process's id, so that a later run can tell a killed run's leftovers (:func:`stale_leftovers`).
     """
-    out = Path(out).absolute()
+    out = _write_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".pacer-tmp", dir=out.parent))
+    pid = os.getpid()
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.{pid}-", suffix=TMP_SUFFIX, dir=out.parent))
     os.chmod(tmp, 0o755)
     try:
         yield tmp
@@ -562,7 +1122,7 @@ def atomic_directory(out: Path, *, overwrite: bool = False) -> Iterator[Path]:
                 raise DatasetError(
                     f"output {out} appeared while writing; pass --overwrite or choose another OUT"
                 )
-            backup = out.with_name(f".{out.name}.pacer-old-{uuid.uuid4().hex[:8]}")
+            backup = out.with_name(f".{out.name}{BACKUP_TAG}{pid}-{uuid.uuid4().hex[:8]}")
             out.rename(backup)
             tmp.rename(out)
             shutil.rmtree(backup, ignore_errors=True)

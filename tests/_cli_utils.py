@@ -45,6 +45,7 @@ def make_dataset(
     environment_state: bool = False,
     state_names: object = "flat",
     data_files_size_in_mb: float | None = None,
+    video_files_size_in_mb: float | None = None,
     seed: int = 0,
 ) -> Path:
     """A LeRobot v3.0 dataset at ``root`` written with ``LeRobotDataset.create`` (``n_episodes`` per task)."""
@@ -78,6 +79,7 @@ def make_dataset(
         use_videos=video,
         rgb_encoder=RGBEncoderConfig(vcodec="h264") if video else None,  # libsvtav1 crashes on tiny frames
         data_files_size_in_mb=data_files_size_in_mb,  # tiny: one data file per episode
+        video_files_size_in_mb=video_files_size_in_mb,  # tiny: one video file per episode
     )
     rng = np.random.default_rng(seed)
     for task, ep in demos_by_task(n_episodes, dim, tasks, seed):
