@@ -8,6 +8,7 @@ command at the same state and the corruption mask are returned as ground truth.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,9 +39,20 @@ def reference_path(s: np.ndarray, dim: int, task_seed: int = 0) -> np.ndarray:
     return drift * s + amp * np.sin(2 * np.pi * freq * s + phase0)
 
 
-def make_demos(
-    n_demos: int = 10,
-    dim: int = 2,
+PathFn = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
+"""(progress s of the length + 1 reference points, demo number, generator) -> (length + 1, dim) positions."""
+
+
+def warped_progress(length: int, warp: float, rng: np.random.Generator) -> np.ndarray:
+    """A monotone warp s(u) of uniform time u in [0, 1] with s(0) = 0, s(1) = 1 (as in ``make_demos``)."""
+    u = np.linspace(0.0, 1.0, length + 1)
+    w = rng.uniform(-warp, warp)
+    return u + w * np.sin(np.pi * u) / np.pi
+
+
+def operate_demos(
+    n_demos: int,
+    path: PathFn,
     *,
     frames: tuple[int, int] = (150, 250),
     segments_per_demo: tuple[int, int] = (1, 2),
@@ -51,28 +63,20 @@ def make_demos(
     gain: float = 2.0,
     fps: float = 30.0,
     seed: int = 0,
-    task_seed: int = 0,
+    progress_of: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> SyntheticDemos:
-    """Generate ``n_demos`` demonstrations of one task.
+    """The operator of ``make_demos`` on an arbitrary per-demo reference ``path(s, i, rng)``.
 
-    Args:
-        frames: range of demo lengths (pace variability: the same path in fewer or more frames).
-        segments_per_demo: inclusive range of planted segments per demo.
-        segment_len: inclusive range of a planted segment's length in frames.
-        magnitude: bias size as a multiple of the demo's median commanded speed.
-        noise: command noise, as a fraction of the median speed.
-        warp: strength of the smooth monotone time warp (|warp| < 1 keeps it monotone).
-        gain: proportional gain pulling the state back to the reference (so slips are corrected).
+    ``progress_of(s, i)`` maps demo i's warped progress s to the reported ground-truth phase (default: s).
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / fps
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "a", "c", "e", "f", "m", "s")}
     for i in range(n_demos):
         length = int(rng.integers(frames[0], frames[1] + 1))
-        u = np.linspace(0.0, 1.0, length + 1)
-        w = rng.uniform(-warp, warp)
-        s = u + w * np.sin(np.pi * u) / np.pi  # monotone warp with s(0) = 0, s(1) = 1
-        p_ref = reference_path(s, dim, task_seed)
+        s = warped_progress(length, warp, rng)
+        p_ref = path(s, i, rng)
+        dim = p_ref.shape[1]
         v_ref = np.diff(p_ref, axis=0) / dt
         speed = float(np.median(np.linalg.norm(v_ref, axis=1)))
 
@@ -102,7 +106,7 @@ def make_demos(
         parts["e"].append(np.full(length, i))
         parts["f"].append(np.arange(length))
         parts["m"].append(mask)
-        parts["s"].append(s[:-1])
+        parts["s"].append(s[:-1] if progress_of is None else progress_of(s[:-1], i))
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     return SyntheticDemos(
         state=cat["x"],
@@ -113,4 +117,45 @@ def make_demos(
         corrupted=cat["m"],
         progress=cat["s"],
         fps=fps,
+    )
+
+
+def make_demos(
+    n_demos: int = 10,
+    dim: int = 2,
+    *,
+    frames: tuple[int, int] = (150, 250),
+    segments_per_demo: tuple[int, int] = (1, 2),
+    segment_len: tuple[int, int] = (8, 14),
+    magnitude: float = 1.5,
+    noise: float = 0.02,
+    warp: float = 0.3,
+    gain: float = 2.0,
+    fps: float = 30.0,
+    seed: int = 0,
+    task_seed: int = 0,
+) -> SyntheticDemos:
+    """Generate ``n_demos`` demonstrations of one task.
+
+    Args:
+        frames: range of demo lengths (pace variability: the same path in fewer or more frames).
+        segments_per_demo: inclusive range of planted segments per demo.
+        segment_len: inclusive range of a planted segment's length in frames.
+        magnitude: bias size as a multiple of the demo's median commanded speed.
+        noise: command noise, as a fraction of the median speed.
+        warp: strength of the smooth monotone time warp (|warp| < 1 keeps it monotone).
+        gain: proportional gain pulling the state back to the reference (so slips are corrected).
+    """
+    return operate_demos(
+        n_demos,
+        lambda s, i, rng: reference_path(s, dim, task_seed),
+        frames=frames,
+        segments_per_demo=segments_per_demo,
+        segment_len=segment_len,
+        magnitude=magnitude,
+        noise=noise,
+        warp=warp,
+        gain=gain,
+        fps=fps,
+        seed=seed,
     )

@@ -7,95 +7,17 @@ repeats, and demos start from per-demo offsets in a high-dimensional state. Each
 phase (a cycle fraction in [0, 1) for :func:`make_gait_demos`), with the same operator model as
 :func:`pacer_curate.synthetic.make_demos`: each demo tracks its reference at its own pace (per-demo length
 and a smooth monotone time warp), commanding velocities closed-loop, with optional planted biased segments.
+``**operator`` are the operator model's other parameters (``segment_len``, ``magnitude``, ``noise``,
+``warp``, ``gain``, ``fps``: see :func:`pacer_curate.synthetic.operate_demos`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from pacer_curate.synthetic import SyntheticDemos, reference_path
-
-PathFn = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
-"""(progress s of the length + 1 reference points, demo number, generator) -> (length + 1, dim) positions."""
-
-
-def _warped_progress(length: int, warp: float, rng: np.random.Generator) -> np.ndarray:
-    """A monotone warp s(u) of uniform time u in [0, 1] with s(0) = 0, s(1) = 1 (as in ``make_demos``)."""
-    u = np.linspace(0.0, 1.0, length + 1)
-    w = rng.uniform(-warp, warp)
-    return u + w * np.sin(np.pi * u) / np.pi
-
-
-def _operate(
-    n_demos: int,
-    path: PathFn,
-    *,
-    frames: tuple[int, int],
-    segments_per_demo: tuple[int, int],
-    segment_len: tuple[int, int],
-    magnitude: float,
-    noise: float,
-    warp: float,
-    gain: float,
-    fps: float,
-    seed: int,
-    progress_of: Callable[[np.ndarray, int], np.ndarray] | None = None,
-) -> SyntheticDemos:
-    """The operator of ``make_demos`` on an arbitrary per-demo reference ``path(s, i, rng)``.
-
-    ``progress_of(s, i)`` maps demo i's warped progress s to the reported ground-truth phase (default: s).
-    """
-    rng = np.random.default_rng(seed)
-    dt = 1.0 / fps
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "a", "c", "e", "f", "m", "s")}
-    for i in range(n_demos):
-        length = int(rng.integers(frames[0], frames[1] + 1))
-        s = _warped_progress(length, warp, rng)
-        p_ref = path(s, i, rng)
-        dim = p_ref.shape[1]
-        v_ref = np.diff(p_ref, axis=0) / dt
-        speed = float(np.median(np.linalg.norm(v_ref, axis=1)))
-
-        mask = np.zeros(length, dtype=bool)
-        bias = np.zeros((length, dim))
-        for _ in range(int(rng.integers(segments_per_demo[0], segments_per_demo[1] + 1))):
-            seg = int(rng.integers(segment_len[0], segment_len[1] + 1))
-            start = int(rng.integers(0, max(length - seg, 1)))
-            direction = rng.normal(size=dim)
-            direction /= np.linalg.norm(direction)
-            mask[start : start + seg] = True
-            bias[start : start + seg] = magnitude * speed * direction
-
-        cmd_noise = noise * speed * rng.normal(size=(length, dim))
-        x = np.empty((length, dim))
-        a = np.empty((length, dim))
-        clean = np.empty((length, dim))
-        pos = p_ref[0] + noise * 0.1 * rng.normal(size=dim)
-        for t in range(length):  # the operator closes the loop on the state it actually reached
-            x[t] = pos
-            clean[t] = v_ref[t] + gain * (p_ref[t] - pos) + cmd_noise[t]
-            a[t] = clean[t] + bias[t]
-            pos = pos + a[t] * dt
-        parts["x"].append(x)
-        parts["a"].append(a)
-        parts["c"].append(clean)
-        parts["e"].append(np.full(length, i))
-        parts["f"].append(np.arange(length))
-        parts["m"].append(mask)
-        parts["s"].append(s[:-1] if progress_of is None else progress_of(s[:-1], i))
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    return SyntheticDemos(
-        state=cat["x"],
-        action=cat["a"],
-        clean_action=cat["c"],
-        episode_index=cat["e"].astype(np.int64),
-        frame_index=cat["f"].astype(np.int64),
-        corrupted=cat["m"],
-        progress=cat["s"],
-        fps=fps,
-    )
+from pacer_curate.synthetic import SyntheticDemos, operate_demos, reference_path
 
 
 def make_return_home_demos(
@@ -105,14 +27,9 @@ def make_return_home_demos(
     detour: float = 0.03,
     frames: tuple[int, int] = (150, 250),
     segments_per_demo: tuple[int, int] = (0, 1),
-    segment_len: tuple[int, int] = (8, 14),
-    magnitude: float = 1.5,
-    noise: float = 0.02,
-    warp: float = 0.3,
-    gain: float = 2.0,
-    fps: float = 30.0,
     seed: int = 0,
     task_seed: int = 0,
+    **operator: Any,
 ) -> SyntheticDemos:
     """Demos that go from a home pose to a goal and come back along nearly the same path (not in the paper).
 
@@ -132,18 +49,13 @@ def make_return_home_demos(
         back = (detour * extent * np.sin(np.pi * u) * (s > 0.5))[:, None] * side
         return home + out + back
 
-    return _operate(
+    return operate_demos(
         n_demos,
         path,
         frames=frames,
         segments_per_demo=segments_per_demo,
-        segment_len=segment_len,
-        magnitude=magnitude,
-        noise=noise,
-        warp=warp,
-        gain=gain,
-        fps=fps,
         seed=seed,
+        **operator,
     )
 
 
@@ -167,32 +79,22 @@ def make_loop_demos(
     *,
     frames: tuple[int, int] = (150, 250),
     segments_per_demo: tuple[int, int] = (0, 1),
-    segment_len: tuple[int, int] = (8, 14),
-    magnitude: float = 1.5,
-    noise: float = 0.02,
-    warp: float = 0.3,
-    gain: float = 2.0,
-    fps: float = 30.0,
     seed: int = 0,
     task_seed: int = 0,
+    **operator: Any,
 ) -> SyntheticDemos:
     """Demos that trace one full closed loop (a wiping circle): start state = end state (not in the paper)."""
 
     def path(s: np.ndarray, i: int, rng: np.random.Generator) -> np.ndarray:
         return loop_path(s, dim, task_seed)
 
-    return _operate(
+    return operate_demos(
         n_demos,
         path,
         frames=frames,
         segments_per_demo=segments_per_demo,
-        segment_len=segment_len,
-        magnitude=magnitude,
-        noise=noise,
-        warp=warp,
-        gain=gain,
-        fps=fps,
         seed=seed,
+        **operator,
     )
 
 
@@ -204,14 +106,9 @@ def make_gait_demos(
     harmonic: float = 0.2,
     frames: tuple[int, int] = (200, 300),
     segments_per_demo: tuple[int, int] = (0, 1),
-    segment_len: tuple[int, int] = (8, 14),
-    magnitude: float = 1.5,
-    noise: float = 0.02,
-    warp: float = 0.3,
-    gain: float = 2.0,
-    fps: float = 30.0,
     seed: int = 0,
     task_seed: int = 0,
+    **operator: Any,
 ) -> SyntheticDemos:
     """A periodic gait-like task: joint angles repeat every cycle; no forward position (not in the paper).
 
@@ -237,18 +134,13 @@ def make_gait_demos(
     def progress_of(s: np.ndarray, i: int) -> np.ndarray:
         return np.mod(gait_phase(s, i), 1.0)
 
-    return _operate(
+    return operate_demos(
         n_demos,
         path,
         frames=frames,
         segments_per_demo=segments_per_demo,
-        segment_len=segment_len,
-        magnitude=magnitude,
-        noise=noise,
-        warp=warp,
-        gain=gain,
-        fps=fps,
         seed=seed,
+        **operator,
         progress_of=progress_of,
     )
 
@@ -260,14 +152,9 @@ def make_offset_demos(
     offset: float = 1.0,
     frames: tuple[int, int] = (150, 250),
     segments_per_demo: tuple[int, int] = (0, 1),
-    segment_len: tuple[int, int] = (8, 14),
-    magnitude: float = 1.5,
-    noise: float = 0.02,
-    warp: float = 0.3,
-    gain: float = 2.0,
-    fps: float = 30.0,
     seed: int = 0,
     task_seed: int = 0,
+    **operator: Any,
 ) -> SyntheticDemos:
     """A high-dimensional task whose demos start from per-demo offsets (not in the paper).
 
@@ -281,16 +168,11 @@ def make_offset_demos(
     def path(s: np.ndarray, i: int, rng: np.random.Generator) -> np.ndarray:
         return reference_path(s, dim, task_seed) + offsets[i]
 
-    return _operate(
+    return operate_demos(
         n_demos,
         path,
         frames=frames,
         segments_per_demo=segments_per_demo,
-        segment_len=segment_len,
-        magnitude=magnitude,
-        noise=noise,
-        warp=warp,
-        gain=gain,
-        fps=fps,
         seed=seed,
+        **operator,
     )
