@@ -46,23 +46,25 @@ def video_keys(src: SourceDataset) -> list[str]:
 def complete_episodes(src: SourceDataset) -> np.ndarray:
     """Episode indices whose video files (every camera) all exist."""
     ok = np.ones(src.episodes.num_rows, dtype=bool)
+    exists = {v.dst: v.exists for v in src.videos}  # IN's file of each OUT video path (v2.1 names differ)
     for key in video_keys(src):
         chunk = src.episodes.column(f"videos/{key}/chunk_index").to_numpy(zero_copy_only=False)
         file = src.episodes.column(f"videos/{key}/file_index").to_numpy(zero_copy_only=False)
         present = {
             (c, f)
             for c, f in {(int(c), int(f)) for c, f in zip(chunk, file, strict=True)}
-            if _video_file(src, key, c, f).is_file()
+            if exists.get(_video_path(src, key, c, f), False)
         }
         ok &= np.array([(int(c), int(f)) in present for c, f in zip(chunk, file, strict=True)], dtype=bool)
     return src.episodes.column("episode_index").to_numpy(zero_copy_only=False)[ok]
 
 
-def _video_file(src: SourceDataset, key: str, chunk: int, file: int):
+def _video_path(src: SourceDataset, key: str, chunk: int, file: int) -> str:
+    """The video's path in OUT (v3.0 layout), relative: the ``dst`` of its :class:`VideoFile`."""
     template = (
         src.info.get("video_path") or "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
     )
-    return src.root / template.format(video_key=key, chunk_index=chunk, file_index=file)
+    return template.format(video_key=key, chunk_index=chunk, file_index=file)
 
 
 def plan_videos(src: SourceDataset, mode: str) -> VideoPlan:
@@ -182,7 +184,7 @@ def _referenced_videos(src: SourceDataset, episodes: pa.Table) -> set[str]:
         chunk = episodes.column(f"videos/{key}/chunk_index").to_pylist()
         file = episodes.column(f"videos/{key}/file_index").to_pylist()
         for c, f in set(zip(chunk, file, strict=True)):
-            out.add(_video_file(src, key, c, f).relative_to(src.root).as_posix())
+            out.add(_video_path(src, key, c, f))
     return out
 
 

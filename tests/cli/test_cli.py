@@ -233,7 +233,7 @@ def test_missing_videos_give_a_warning_not_a_failure(video_in, tmp_path, capsys)
     shutil.copytree(video_in, src)
     shutil.rmtree(src / "videos")
     out = tmp_path / "out"
-    assert run_cli([src, out, *FAST]) == 0
+    assert run_cli([src, out, *FAST, "--videos", "keep"]) == 0  # the default drops them: tests/io
     assert "warning: video" in capsys.readouterr().err
     assert curation_record(out)["videos"]["missing"] == [f"videos/{VIDEO_KEY}/chunk-000/file-000.mp4"]
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
