@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 	  test -x "$$PYTHON312" || { echo "error: Python 3.12 not found (install it, or pyenv install 3.12.1)"; exit 1; }; \
 	  test -x $(PY) || "$$PYTHON312" -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade uv
-	$(VENV)/bin/uv pip install --python $(PY) -e ".[recipes,dev]" $(addprefix -e ,$(PLUGINS))
+	$(VENV)/bin/uv pip install --python $(PY) -e ".[recipes,dev,ray]" $(addprefix -e ,$(PLUGINS))
 	touch $(STAMP)
 
 demo: $(STAMP)

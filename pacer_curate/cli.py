@@ -164,6 +164,12 @@ def curate_command(
             "or drop), keep (hard links), copy, drop (state-only), complete (episodes whose videos exist)."
         ),
     ] = "auto",
+    engine: Annotated[
+        str, _io("local, or ray: the LOO statistics on a Ray cluster (pip install pacer-curate[ray]).")
+    ] = "local",
+    address: Annotated[
+        str | None, _io("With --engine ray: the cluster address (default: start a local one).")
+    ] = None,
     overwrite: Annotated[
         bool, _io("Replace an existing OUT_REPO once the new one is complete.", "--overwrite")
     ] = False,
@@ -199,7 +205,7 @@ def curate_command(
         bool, typer.Option("--inspect", help="Open the result in Rerun when done.")
     ] = False,
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
-    **engine: Any,
+    **hyperparameters: Any,
 ) -> None:
     from pacer_curate import hub
     from pacer_curate.curation import curate_dataset
@@ -207,7 +213,7 @@ def curate_command(
     try:
         if preset not in PRESETS:
             raise ValueError(f"--preset {preset!r} is unknown: choose one of {', '.join(PRESETS)}")
-        config = config_from_options(ctx, preset, config_file, engine)
+        config = config_from_options(ctx, preset, config_file, hyperparameters)
         console, log = _console_log(quiet or as_json)
         in_path, repo_id = resolve_input(in_repo, root, log)
         if repo_id is not None and root is None and not in_path.exists():
@@ -216,7 +222,8 @@ def curate_command(
         out_path = resolve_output(out_repo, out_root, repo_id)
         report = curate_dataset(
             in_path, out_path, config, state_key=state_key, action_key=action_key,
-            replace_action=replace_action, pool_tasks=pool_tasks, videos=videos, overwrite=overwrite,
+            replace_action=replace_action, pool_tasks=pool_tasks, videos=videos, engine=engine,
+            address=address, overwrite=overwrite,
             progress=not (quiet or as_json), log=log,
         )  # fmt: skip
         if push_to_hub:
@@ -238,7 +245,7 @@ def curate_command(
 
 
 def _with_engine_options(func):
-    """``func`` with the generated hyperparameter options in place of its ``**engine`` catch-all."""
+    """``func`` with the generated hyperparameter options in place of its ``**hyperparameters``."""
     signature = inspect.signature(func, eval_str=True)
     fixed = [p for p in signature.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
     func.__signature__ = signature.replace(parameters=fixed + engine_parameters())

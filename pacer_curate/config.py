@@ -25,6 +25,11 @@ ZScore = Literal["paper", "centred"]
 Residual = Literal["raw", "pace"]
 Tangent = Literal["auto", "state", "action"]
 NoSupport = Literal["keep", "widen"]
+Anchor = Literal["phase", "state"]
+Align = Literal["bin", "nearest"]
+GainScope = Literal["global", "per_bin"]
+GainFit = Literal["level", "difference"]
+ZPool = Literal["median", "residual"]
 
 SEED_MAX = 2**31 - 1
 """Largest accepted seed: numpy's and torch's generators accept it, and ``seed + task`` stays in range."""
@@ -133,9 +138,9 @@ class PhaseConfig:
     lr: float = param(3e-3, "Adam learning rate of g_psi.", interval=Interval(0, 1, "right"), panel="phase")
     early_stop: float = param(
         0.0,
-        "(not in the paper) Stop the ranking loss early once the loss on held-out pairs improves by less "
-        "than this fraction over 25 steps (at most --phase-steps); 0 = off, every step runs.",
-        interval=Interval(0, 1, "left"),
+        "(not in the paper) Stop the ranking loss early once the share of held-out pairs ranked against "
+        "time falls by less than this over 25 steps (e.g. 0.002; at most --phase-steps); 0 = off.",
+        interval=Interval(0, 1),
         panel="phase",
     )
     quantile: float = param(
@@ -224,6 +229,87 @@ class CurationConfig:
         "evidence either way) or widen (use the nearest bins that other demos reach).",
         cli="no-support-bins",
     )
+    anchor: Anchor = param(
+        "phase",
+        "phase: the anchor is the LOO median action alpha_a^(-i)[b] of the phase bin (Sec. 3.4); state "
+        "(not in the paper): alpha_a^(-i)[b] + G (x - alpha_s^(-i)[b]), conditioned on the state by one "
+        "robust linear map G (Tukey IRLS, ridge), so an operator's correction of its own drift is not taken "
+        "for a slip.",
+    )
+    align: Align = param(
+        "bin",
+        "(not in the paper) With --anchor state: bin: alpha_a^(-i), alpha_s^(-i) are medians of the other "
+        "demos' frames in the bin; nearest: of each other demo's frame nearest in state within "
+        "--align-window bins (aligns demos that are ahead or behind in time).",
+    )
+    align_window: int = param(
+        4,
+        "(not in the paper) Bins either side searched by --align nearest.",
+        interval=Interval(0, 100_000),
+    )
+    gain_scope: GainScope = param(
+        "global",
+        "(not in the paper) With --anchor state: one map G for the task (global) or one per bin "
+        "shrunk toward it (per_bin, strength --gain-prior).",
+    )
+    gain_ridge: float = param(
+        0.1,
+        "(not in the paper) Ridge of G, relative to the mean eigenvalue of the (robustly scaled) state "
+        "deviations' Gram matrix; it shrinks directions the demos barely vary in toward G = 0.",
+        interval=Interval(0, 1e6),
+    )
+    gain_fit: GainFit = param(
+        "level",
+        "(not in the paper) Fit G on the deviations themselves (level: da ~ G dx) or on their first "
+        "differences within each demo (difference: a constant slip bias and a slow pace cancel, so slip "
+        "frames do not bend G).",
+    )
+    gain_prior: float = param(
+        1.0,
+        "(not in the paper) --gain-scope per_bin: shrinkage of G_b toward the global G, relative to the "
+        "bin's Gram trace.",
+        interval=Interval(0, 1e6),
+    )
+    detrend_window: int = param(
+        0,
+        "(not in the paper) Subtract from each residual vector its running median over this many frames of "
+        "the demo (0 = off): slow, demo-wide departures (pace, posture) are not slips; a slip shorter than "
+        "half the window keeps its evidence.",
+        interval=Interval(0, 100_000),
+    )
+    z_deadzone: float = param(
+        0.0,
+        "(not in the paper) w = Tukey_c(max(z - z0, 0)) with z0 = this: frames within z0 robust SDs above "
+        "the others' median residual keep w = 1, so ordinary variation is not penalised (0 = the paper's "
+        "Tukey).",
+        interval=Interval(0, 1000),
+    )
+    pace_window: int = param(
+        0,
+        "(not in the paper) Model each demo's own local pace before judging it: the anchor becomes "
+        "(1 + rho_t) alpha + G dx with rho_t the running median, over this many frames of the demo, of the "
+        "residual's projection on alpha (0 = off). A demo that is merely faster is not flagged.",
+        interval=Interval(0, 100_000),
+    )
+    baseline_exclude: float = param(
+        0.0,
+        "(not in the paper) Frames whose first-pass z (before --pace-window / --detrend-window) exceeds "
+        "this are left out of the demo's own running medians, so that dense or long slips do not become the "
+        "baseline they are judged against (0 = every frame counts).",
+        interval=Interval(0, 1000),
+    )
+    z_window: int = param(
+        1,
+        "(not in the paper) Pool the evidence over this many neighbouring frames of the demo (1 = per frame, "
+        "as in the paper); see --z-pool.",
+        interval=Interval(1, 100_000),
+    )
+    z_pool: ZPool = param(
+        "median",
+        "(not in the paper) median: running median of z over --z-window frames (an isolated noisy frame is "
+        "ignored, a slip at least half a window long is down-weighted as a whole); residual: z of the norm "
+        "of the window's mean residual vector (a matched filter for a constant slip bias).",
+    )
     leave_one_out: bool = param(
         True,
         "Judge each frame against the other demos only (I_b^(-i), Sec. 3.4); --no-leave-one-out is the "
@@ -263,8 +349,38 @@ class CurationConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
+    "recovery": {
+        "z_score": "centred",
+        "lambda_debias": 1.0,
+        "rho_0": 0.0,
+        "eta_0": 0.0,
+        "anchor": "state",
+        "align": "nearest",
+        "gain_ridge": 0.01,
+        "gain_fit": "difference",
+        "detrend_window": 41,
+        "z_deadzone": 2.0,
+        "pace_window": 41,
+        "z_window": 5,
+    },
     "paper": {
         "z_score": "paper",
+        "lambda_debias": 0.5,
+        "rho_0": 0.5,
+        "eta_0": 0.5,
+        "anchor": "phase",
+        "align": "bin",
+        "align_window": 4,
+        "gain_scope": "global",
+        "gain_fit": "level",
+        "gain_ridge": 0.1,
+        "gain_prior": 1.0,
+        "detrend_window": 0,
+        "z_deadzone": 0.0,
+        "pace_window": 0,
+        "baseline_exclude": 0.0,
+        "z_window": 1,
+        "z_pool": "median",
         "residual": "raw",
         "tangent": "auto",
         "no_support": "keep",
@@ -272,7 +388,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "phase": {"method": "learned", "normalise": "global"},
     },
 }
-"""Named sets of field values applied on top of the dataclass defaults (``--preset``). ``paper`` is the
+"""Named sets of field values applied on top of the dataclass defaults (``--preset``). ``recovery`` (not in
+the paper) is the state-conditioned, temporally pooled consensus of pacer_curate/consensus.py, still under
+evaluation (docs/method.md); ``paper`` is the
 paper's math (Sec. 3.2-3.5 with Table 3's constants); ``default`` is what the dataclass defaults say."""
 
 

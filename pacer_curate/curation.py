@@ -158,6 +158,8 @@ def curate_dataset(
     replace_action: bool = False,
     pool_tasks: bool = False,
     videos: str = "auto",
+    engine: str = "local",
+    address: str | None = None,
     overwrite: bool = False,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
@@ -175,6 +177,9 @@ def curate_dataset(
         videos: what OUT does with IN's videos (:mod:`pacer_curate.videos`): ``auto`` (a form LeRobot can
             open: all videos kept when present, else the complete episodes or no cameras), ``keep`` (hard
             links), ``copy``, ``drop`` (state-only) or ``complete`` (episodes whose videos all exist).
+        engine: ``local`` (this process) or ``ray`` (the exact LOO statistics in Ray tasks, same result:
+            :mod:`pacer_curate.ray_engine`; needs ``pip install pacer-curate[ray]``), on the cluster at
+            ``address`` (default: a local one).
         overwrite: replace an existing OUT, only once the new one is complete.
         progress: progress bars on long stages.
         log: called with one-line status messages (warnings start with ``"warning: "``).
@@ -229,9 +234,18 @@ def curate_dataset(
     n_tasks = 1 if group is None else int(np.unique(group).size)
     log(f"curating {'pooled' if group is None else f'{n_tasks} task(s) separately'} (seed {config.seed})")
     try:
-        res = curate(
-            state, action, episode, config=config, group=group, frame_index=frame_index, progress=progress
-        )
+        if engine == "ray":
+            from pacer_curate.ray_engine import curate_ray
+
+            res = curate_ray(
+                state, action, episode, config, group=group, frame_index=frame_index, address=address
+            )
+        elif engine == "local":
+            res = curate(
+                state, action, episode, config=config, group=group, frame_index=frame_index, progress=progress
+            )
+        else:
+            raise CurationError(f"--engine {engine!r} is unknown: choose local or ray")
     except ValueError as err:
         raise CurationError(str(err)) from err
     for message in res.warnings:

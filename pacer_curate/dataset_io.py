@@ -498,6 +498,7 @@ def _v21_data_files(root: Path, info: dict, legacy: list[dict], warnings: list[s
                     f"{path} is missing (episode {e['episode_index']} is listed in meta/episodes.jsonl); "
                     "restore the file or delete the episode's line"
                 )
+    assert paths is not None  # every listed episode's file was found above
     known = {p.resolve() for p in paths.values()}
     for path in sorted((root / "data").rglob("*.parquet")):
         if path.resolve() not in known:
@@ -569,12 +570,12 @@ def _read_v21(root: Path) -> SourceDataset:
     lengths = [f.stop - f.start for f in input_files]
 
     stats_path = root / "meta" / "episodes_stats.jsonl"
-    ep_stats = {}
+    ep_stats: dict[int, dict] = {}
     listed = {ep["episode_index"] for ep in legacy}
     if stats_path.is_file():
         for lineno, entry in _load_jsonl_lines(stats_path):
             idx = entry.get("episode_index")
-            if idx in listed and not isinstance(idx, bool):
+            if isinstance(idx, int) and not isinstance(idx, bool) and idx in listed:
                 ep_stats[idx] = _stats_to_numpy(entry.get("stats"), f"{stats_path} line {lineno}")
 
     new_info = _v30_info(info)
@@ -702,7 +703,7 @@ def _stats_to_numpy(stats: Any, where: Path | str = "stats") -> dict[str, dict[s
     """Statistics read from JSON as numpy arrays; a one-line error naming ``where`` for non-numbers."""
     if not isinstance(stats, dict):
         raise DatasetError(f"{where}: the statistics are not a JSON object; restore the file")
-    out = {}
+    out: dict[str, dict[str, np.ndarray]] = {}
     for key, feature_stats in stats.items():
         if not isinstance(feature_stats, dict):
             continue

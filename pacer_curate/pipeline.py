@@ -7,17 +7,27 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from pacer_curate import trust
 from pacer_curate.config import CurationConfig
-from pacer_curate.phase import estimate_phase, phase_rate
+from pacer_curate.consensus import curate_consensus, uses_consensus
+from pacer_curate.phase import estimate_phase_report, phase_rate
 from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
 from pacer_curate.schema import LOW_TRUST
-from pacer_curate.trust import loo_statistics, pooled_statistics, robust_z, tukey_weight, widen_support
+from pacer_curate.trust import (
+    LooStats,
+    loo_statistics,
+    pooled_statistics,
+    robust_z,
+    tukey_weight,
+    widen_support,
+)
 
 DOWNWEIGHT_WARNING = 0.3
 """Warn when more than this fraction of a group's frames get w < LOW_TRUST."""
@@ -38,6 +48,7 @@ class CurationResult:
     tangent: dict[int, str]
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    phase_quality: dict[int, dict] = field(default_factory=dict)  # group -> phase-quality report (JSON-able)
 
     def ribbon_frame(self) -> pd.DataFrame:
         """All ribbons as one table (the layout of ``meta/pacer/ribbon.parquet``)."""
@@ -74,10 +85,11 @@ def _curate_group(
     seed: int,
     progress: bool,
     timings: dict[str, float],
+    loo_fn: Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats] = loo_statistics,
 ) -> dict:
     """Algorithm 1 for one task; frames sorted by (episode, frame)."""
     t0 = time.perf_counter()
-    phase = estimate_phase(state, episode, cfg.phase, seed, progress)
+    phase, phase_report = estimate_phase_report(state, episode, cfg.phase, seed, cfg.bins, progress)
     bin_index = assign_bins(phase, cfg.bins)
     t1 = time.perf_counter()
 
@@ -85,14 +97,14 @@ def _curate_group(
     # typical rate, and map the repaired label back to the demo's own pace at the end.
     pace = np.ones(len(phase))
     if cfg.residual == "pace":
-        rate = phase_rate(phase, episode)
+        rate = phase_rate(phase, episode, cyclic=phase_report["cyclic"])
         pace = rate / np.median(rate)
     work = action / pace[:, None]
     ribbon = compute_ribbon(state, work, state_speed(state, episode), bin_index, episode, cfg.bins)
     t2 = time.perf_counter()
 
     if cfg.leave_one_out:
-        stats = loo_statistics(work, bin_index, episode, cfg.bins)
+        stats = loo_fn(work, bin_index, episode, cfg.bins)
     else:
         stats = pooled_statistics(work, bin_index, cfg.bins)
     if cfg.no_support == "widen":
@@ -101,11 +113,17 @@ def _curate_group(
     residual = np.where(supported, np.linalg.norm(work - np.nan_to_num(stats.anchor), axis=1), 0.0)
     z = np.where(supported, robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score), 0.0)
     weight = np.where(supported, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
+    loo_anchor, support = stats.anchor, stats.support
+    if uses_consensus(cfg):  # (not in the paper) state-conditioned anchor, temporal pooling: consensus.py
+        con = curate_consensus(work, state, bin_index, episode, stats, cfg)
+        assert con.weight is not None  # curate_consensus always computes the trust
+        loo_anchor, support, residual, z, weight = con.anchor, con.support, con.residual, con.z, con.weight
+        supported = support > 0
     t3 = time.perf_counter()
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
     direction = (ribbon.t_s if tangent == "state" else ribbon.t_a)[bin_index]
-    anchor = np.where(supported[:, None], stats.anchor, work)  # no evidence: the label is kept
+    anchor = np.where(supported[:, None], loo_anchor, work)  # no evidence: the label is kept
     target = pseudo_labels(
         work,
         anchor,
@@ -128,9 +146,10 @@ def _curate_group(
         target=target,
         residual=residual,
         z=z,
-        support=stats.support,
+        support=support,
         ribbon=ribbon,
         tangent=tangent,
+        phase_quality=phase_report,
     )
 
 
@@ -143,6 +162,7 @@ def curate(
     group: np.ndarray | None = None,
     frame_index: np.ndarray | None = None,
     progress: bool = False,
+    loo_statistics: Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats] | None = None,
 ) -> CurationResult:
     """Run PACER curation (Algorithm 1 without the final BC fit) on per-frame arrays.
 
@@ -152,6 +172,8 @@ def curate(
         group: (N,) task id; each task gets its own phase and consensus. None pools all frames (group -1).
         frame_index: (N,) time index within the demo; frames may come in any order (default: given order).
         progress: show progress bars.
+        loo_statistics: the exact LOO statistics of Sec. 3.4 (default: :func:`trust.loo_statistics`);
+            :func:`pacer_curate.ray_engine.curate_ray` passes a distributed one with the same result.
 
     Returns:
         A :class:`CurationResult` with per-frame phase, bin, weight, target, residual, z and support, in the
@@ -180,7 +202,7 @@ def curate(
         raise ValueError("an episode spans several tasks; give each episode a single task (group) index")
 
     n, d_a = action.shape
-    out = {k: np.zeros(n) for k in ("phase", "weight", "residual", "z")}
+    out: dict[str, np.ndarray] = {k: np.zeros(n) for k in ("phase", "weight", "residual", "z")}
     out["bin"] = np.zeros(n, dtype=np.int64)
     out["support"] = np.zeros(n, dtype=np.int64)
     out["target"] = np.zeros((n, d_a))
@@ -188,6 +210,7 @@ def curate(
     tangents: dict[int, str] = {}
     timings: dict[str, float] = {}
     warnings: list[str] = []
+    phase_quality: dict[int, dict] = {}
     for g in np.unique(groups):
         rows = order[groups[order] == g]
         n_demos = np.unique(episode[rows]).size
@@ -198,11 +221,21 @@ def curate(
                 f"{label} has only {n_demos} demonstration; leave-one-out consensus needs >= 2{hint}"
             )
         res = _curate_group(
-            state[rows], action[rows], episode[rows], cfg, cfg.seed + max(int(g), 0), progress, timings
+            state[rows],
+            action[rows],
+            episode[rows],
+            cfg,
+            cfg.seed + max(int(g), 0),
+            progress,
+            timings,
+            loo_fn=loo_statistics or trust.loo_statistics,
         )
         for key in out:
             out[key][rows] = res[key]
         ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
+        phase_quality[int(g)] = res["phase_quality"]
+        if res["phase_quality"]["warning"]:
+            warnings.append(f"{label}: {res['phase_quality']['warning']}")
         low = float(np.mean(res["weight"] < LOW_TRUST))
         if low > DOWNWEIGHT_WARNING:
             hint = (
@@ -212,4 +245,11 @@ def curate(
                 f"{label}: {low:.0%} of frames have trust w < {LOW_TRUST}, more than local slip-ups "
                 f"explain;{hint}"
             )
-    return CurationResult(ribbons=ribbons, tangent=tangents, timings=timings, warnings=warnings, **out)
+    return CurationResult(
+        ribbons=ribbons,
+        tangent=tangents,
+        timings=timings,
+        warnings=warnings,
+        phase_quality=phase_quality,
+        **out,
+    )

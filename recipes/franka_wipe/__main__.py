@@ -1,6 +1,7 @@
 """``python -m recipes.franka_wipe``: the whole Franka wiping experiment, report and figures.
 
-``--smoke`` runs a tiny version (3 demos, 1 epoch, BC and PACER, 1 seed) into its own folder, for CI.
+``--smoke`` runs a tiny version (3 demos, 1 epoch, BC and both PACER rows, one seed) into its own folder,
+for CI.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def config_from(args: argparse.Namespace) -> RunConfig:
     if args.smoke:
         cfg.demos = DemoConfig(n_demos=3, perturb_rate=1.0, seed=args.demo_seed)
         cfg.seeds, cfg.ablation_seeds, cfg.epochs, cfg.n_rollouts, cfg.episode_length = (0,), (), 1, 1, 40
-        cfg.methods = tuple(m for m in METHODS if m.name in ("BC", "PACER"))
+        cfg.methods = tuple(m for m in METHODS if m.name in ("BC", "PACER (paper)", "PACER (default)"))
         cfg.ablations = ()
     if args.methods:
         known = {m.name: m for m in METHODS + ABLATIONS}

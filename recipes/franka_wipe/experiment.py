@@ -44,24 +44,32 @@ METHODS = (
     Method("Weighted-BC", "pacer_wbc"),
     Method("BC-RNN", "pacer_bcrnn"),
     Method("ILEED", "pacer_ileed"),
-    Method("PACER", "pacer"),
+    Method("PACER (paper)", "pacer", "paper"),
+    Method("PACER (default)", "pacer", "default"),
 )
-ABLATIONS = (
+ABLATIONS = (  # ablations of the paper's method (on top of --preset paper)
     Method("PACER, phase = time", "pacer", "time"),
     Method(
-        "PACER, weights only (raw targets)", "pacer", policy_args=("--policy.use_repaired_targets=false",)
+        "PACER, weights only (raw targets)",
+        "pacer",
+        "paper",
+        policy_args=("--policy.use_repaired_targets=false",),
     ),
-    Method("PACER, repair only (unit weights)", "pacer", policy_args=("--policy.use_weights=false",)),
+    Method(
+        "PACER, repair only (unit weights)", "pacer", "paper", policy_args=("--policy.use_weights=false",)
+    ),
     Method("PACER, centred z", "pacer", "centred"),
     Method("PACER, without leave-one-out", "pacer", "no_loo"),
 )
 CURATIONS = {
     "default": (),
-    "time": ("--phase-method", "time"),
-    "centred": ("--z-score", "centred"),
-    "no_loo": ("--no-leave-one-out",),
+    "paper": ("--preset", "paper"),
+    "time": ("--preset", "paper", "--phase-method", "time"),
+    "centred": ("--preset", "paper", "--z-score", "centred"),
+    "no_loo": ("--preset", "paper", "--no-leave-one-out"),
 }
-"""pacer-curate options of each curation (all on the same raw demonstrations)."""
+"""pacer-curate options of each curation (all on the same raw demonstrations): ``paper`` is the paper's
+math (``--preset paper``), ``default`` the engine's defaults (docs/method.md, "The default consensus")."""
 
 MLP_BATCH = 8192  # Table 3, shared by BC / PACER / Weighted-BC / ILEED
 RNN_BATCH, RNN_SEQ, RNN_STRIDE = 64, 32, 16  # Table 3, BC-RNN

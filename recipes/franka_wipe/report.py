@@ -8,12 +8,14 @@ from pathlib import Path
 
 from recipes.machine import describe_machine
 
+PACER_ROW = "PACER (paper)"
+"""The row the paper's claim is checked on (its math: ``pacer-curate --preset paper``)."""
 PAPER = {  # Table 2 of the paper: (RMSE mean, std, CI), (MaxDev mean, std, CI)
     "BC": ((0.1733, 0.0166, 0.0188), (0.3239, 0.0297, 0.0336)),
     "BC-RNN": ((0.2445, 0.0265, 0.0300), (0.4791, 0.0484, 0.0548)),
     "Weighted-BC": ((0.1492, 0.0273, 0.0309), (0.2804, 0.0337, 0.0381)),
     "ILEED": ((0.1909, 0.0180, 0.0204), (0.3590, 0.0492, 0.0557)),
-    "PACER": ((0.0818, 0.0180, 0.0204), (0.1356, 0.0264, 0.0299)),
+    "PACER (paper)": ((0.0818, 0.0180, 0.0204), (0.1356, 0.0264, 0.0299)),
 }
 
 
@@ -41,12 +43,12 @@ def _table(names: list[str], summary: dict) -> list[str]:
 
 
 def claim_check(summary: dict, methods: list[str]) -> list[str]:
-    baselines = [m for m in methods if m != "PACER" and m in summary]
-    if "PACER" not in summary or not baselines:
+    baselines = [m for m in methods if not m.startswith("PACER") and m in summary]
+    if PACER_ROW not in summary or not baselines:
         return ["PACER or the baselines did not run; no comparison."]
     best = min(baselines, key=lambda m: summary[m]["rmse"]["mean"])
     best_max = min(baselines, key=lambda m: summary[m]["max_dev"]["mean"])
-    p = summary["PACER"]
+    p = summary[PACER_ROW]
     rmse_red = 1 - p["rmse"]["mean"] / summary[best]["rmse"]["mean"]
     max_ratio = summary[best_max]["max_dev"]["mean"] / p["max_dev"]["mean"]
     change = f"{100 * abs(rmse_red):.0f}% {'lower' if rmse_red >= 0 else 'higher'}"

@@ -352,9 +352,12 @@ def test_an_episode_length_that_the_rows_contradict_is_repaired_with_a_warning(b
     )
     assert run_cli([wrong, tmp_path / "out", *FAST]) == 0
     assert "length" in capsys.readouterr().err
-    assert curation_record(tmp_path / "out")["episodes"][2]["frames"] == pq.read_table(
-        next((base_in / "meta" / "episodes").glob("*/*.parquet"))
-    ).column("length")[2].as_py()
+    assert (
+        curation_record(tmp_path / "out")["episodes"][2]["frames"]
+        == pq.read_table(next((base_in / "meta" / "episodes").glob("*/*.parquet")))
+        .column("length")[2]
+        .as_py()
+    )
 
 
 def test_debug_shows_the_traceback(tmp_path):

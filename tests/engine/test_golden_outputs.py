@@ -49,7 +49,8 @@ def digest(*arrays: np.ndarray) -> str:
 def test_engine_outputs_match_the_pinned_hash(case: str) -> None:
     top, phase, expected = ENGINE_CASES[case]
     d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
-    cfg = CurationConfig(**top, phase=PhaseConfig(**phase))
+    cfg = CurationConfig.from_preset("paper", **top, phase=phase)  # the paper's math, pinned
+    assert cfg.phase == PhaseConfig(**{**dict(method="learned", normalise="global"), **phase})
     r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
     assert digest(r.phase, r.weight, r.target) == expected
 
@@ -61,7 +62,7 @@ def test_embedded_demo_curated_columns_match_the_pinned_hash(tmp_path) -> None:
 
     build_demo_dataset(tmp_path / "in", n_demos=10, seed=0)
     with pytest.raises(SystemExit) as exit_info:
-        main([str(tmp_path / "in"), str(tmp_path / "out"), "--quiet"])
+        main([str(tmp_path / "in"), str(tmp_path / "out"), "--quiet", "--preset", "paper"])
     assert not exit_info.value.code
     table = pq.read_table(sorted((tmp_path / "out" / "data").rglob("*.parquet")))
     columns = [

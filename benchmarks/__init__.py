@@ -1,0 +1,1 @@
+"""Benchmarks of pacer-curate (``python -m benchmarks.scale`` writes docs/performance.md)."""

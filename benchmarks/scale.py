@@ -1,0 +1,722 @@
+"""Scale benchmark of the PACER engine: per-stage times, peak memory and the naive per-demo reference.
+
+    python -m benchmarks.scale                 # the full grid (10k to 1M frames), writes docs/performance.md
+    python -m benchmarks.scale --quick --out X # a smoke test in seconds (add --no-e2e to skip LeRobot I/O)
+    python -m benchmarks.scale --case e2e:1000:1000:14   # one case (kind:demos:frames_per_demo:dims)
+
+Each case runs in a fresh subprocess so that its peak RSS (``resource.getrusage(...).ru_maxrss``) is its
+own. ``arrays`` cases curate synthetic arrays with :func:`pacer_curate.pipeline.curate` (the
+paper preset: learned phase, 96 bins) and, where asked, rerun the ribbon, trust and repair stages with a
+naive per-demo leave-one-out loop on the same arrays, checking that its weights are identical. ``e2e`` cases
+write a LeRobot v3.0 dataset (parquet in the v3.0 layout, written directly) and time
+:func:`pacer_curate.curate_dataset` on it: read, curate, write.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "performance.md"
+FPS = 30
+
+
+@dataclass(frozen=True)
+class Case:
+    kind: str  # "arrays" or "e2e"
+    demos: int
+    frames: int  # per demo
+    dims: int
+    naive: bool = False
+
+    @property
+    def total(self) -> int:
+        return self.demos * self.frames
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}"
+
+
+FULL = [
+    Case("arrays", 100, 100, 2, naive=True),
+    Case("arrays", 100, 100, 14, naive=True),
+    Case("arrays", 100, 1000, 14, naive=True),
+    Case("arrays", 1000, 100, 14, naive=True),
+    Case("arrays", 1000, 100, 2),
+    Case("arrays", 1000, 100, 26),
+    Case("arrays", 1000, 1000, 2),
+    Case("arrays", 1000, 1000, 14),
+    Case("arrays", 1000, 1000, 26),
+    Case("arrays", 5000, 200, 14),
+    Case("e2e", 1000, 100, 14),
+    Case("e2e", 1000, 1000, 14),
+    Case("e2e", 5000, 200, 14),
+]
+QUICK = [Case("arrays", 20, 40, 3, naive=True), Case("e2e", 20, 40, 3)]
+
+
+# ------------------------------------------------------------------------------------------------ data
+
+
+def make_arrays(demos: int, frames: int, dims: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """Synthetic demos of one task (vectorised, in blocks of demos): a shared path in R^dims followed at
+    each demo's own pace (a smooth time warp), velocity commands with noise, and one planted biased segment
+    per demo (as :mod:`pacer_curate.synthetic`, without its per-frame loop)."""
+    from pacer_curate.synthetic import reference_path
+
+    rng = np.random.default_rng(seed)
+    n = demos * frames
+    state, action = np.empty((n, dims)), np.empty((n, dims))
+    corrupted = np.zeros(n, dtype=bool)
+    warp = rng.uniform(-0.3, 0.3, demos)
+    seg_len = rng.integers(8, 15, demos)
+    seg_start = rng.integers(0, np.maximum(frames - seg_len, 1))
+    direction = rng.normal(size=(demos, dims))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    u = np.arange(frames) / max(frames - 1, 1)
+    per = max(1, 200_000 // frames)
+    for c0 in range(0, demos, per):
+        ids = np.arange(c0, min(demos, c0 + per))
+        s = u[None, :] + warp[ids, None] * np.sin(np.pi * u)[None, :] / np.pi
+        path = reference_path(s.ravel(), dims).reshape(ids.size, frames, dims)
+        velocity = np.gradient(path, axis=1) * (frames - 1) / 10.0 if frames > 1 else np.zeros_like(path)
+        speed = np.median(np.linalg.norm(velocity, axis=2)) + 1e-9
+        t = np.arange(frames)[None, :]
+        mask = (t >= seg_start[ids, None]) & (t < seg_start[ids, None] + seg_len[ids, None])
+        bias = 1.5 * speed * mask[:, :, None] * direction[ids, None, :]
+        rows = slice(c0 * frames, (c0 + ids.size) * frames)
+        noise = 0.05 * speed * rng.normal(size=path.shape)
+        action[rows] = (velocity + noise + bias).reshape(-1, dims)
+        state[rows] = (path + 0.002 * rng.normal(size=path.shape)).reshape(-1, dims)
+        corrupted[rows] = mask.ravel()
+    episode = np.repeat(np.arange(demos), frames)
+    return dict(
+        state=state,
+        action=action,
+        episode=episode,
+        frame=np.tile(np.arange(frames), demos),
+        corrupted=corrupted,
+    )
+
+
+def write_dataset(root: Path, data: dict[str, np.ndarray], frames_per_file: int = 250_000) -> Path:
+    """A LeRobot v3.0 dataset at ``root``, parquet written directly in the v3.0 layout (no video)."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    state, action, episode, frame = data["state"], data["action"], data["episode"], data["frame"]
+    n, dims = state.shape
+    demos = int(episode.max()) + 1
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    lengths = np.diff(np.r_[starts, n])
+    vec = {"dtype": "float32", "shape": [dims], "names": [f"x{i}" for i in range(dims)]}
+    scalar = {"dtype": "int64", "shape": [1], "names": None}
+    features = {
+        "observation.state": vec,
+        "action": {**vec, "names": [f"v{i}" for i in range(dims)]},
+        "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+        "frame_index": scalar,
+        "episode_index": scalar,
+        "index": scalar,
+        "task_index": scalar,
+    }
+    file_of, begin, files = np.zeros(demos, dtype=np.int64), 0, []
+    for e in range(demos):  # whole episodes per file
+        if starts[e] - begin >= frames_per_file:
+            files.append((begin, int(starts[e])))
+            begin = int(starts[e])
+        file_of[e] = len(files)
+    files.append((begin, n))
+    for i, (a, b) in enumerate(files):
+
+        def vector(x: np.ndarray, a: int = a, b: int = b) -> pa.Array:
+            return pa.FixedSizeListArray.from_arrays(pa.array(x[a:b].astype(np.float32).ravel()), dims)
+
+        table = pa.table(
+            {
+                "observation.state": vector(state),
+                "action": vector(action),
+                "timestamp": pa.array((frame[a:b] / FPS).astype(np.float32)),
+                "frame_index": pa.array(frame[a:b].astype(np.int64)),
+                "episode_index": pa.array(episode[a:b].astype(np.int64)),
+                "index": pa.array(np.arange(a, b, dtype=np.int64)),
+                "task_index": pa.array(np.zeros(b - a, dtype=np.int64)),
+            }
+        )
+        path = root / f"data/chunk-000/file-{i:03d}.parquet"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, path, row_group_size=max(int(lengths.max()), 1))
+    episodes = pa.table(
+        {
+            "episode_index": pa.array(np.arange(demos, dtype=np.int64)),
+            "tasks": pa.array([["follow the path"]] * demos),
+            "length": pa.array(lengths.astype(np.int64)),
+            "data/chunk_index": pa.array(np.zeros(demos, dtype=np.int64)),
+            "data/file_index": pa.array(file_of),
+            "dataset_from_index": pa.array(starts.astype(np.int64)),
+            "dataset_to_index": pa.array((starts + lengths).astype(np.int64)),
+            "meta/episodes/chunk_index": pa.array(np.zeros(demos, dtype=np.int64)),
+            "meta/episodes/file_index": pa.array(np.zeros(demos, dtype=np.int64)),
+        }
+    )
+    (root / "meta/episodes/chunk-000").mkdir(parents=True, exist_ok=True)
+    pq.write_table(episodes, root / "meta/episodes/chunk-000/file-000.parquet")
+    tasks = pd.DataFrame({"task_index": [0]}, index=pd.Index(["follow the path"], name="task"))
+    pq.write_table(pa.Table.from_pandas(tasks), root / "meta/tasks.parquet")
+    info = {
+        "codebase_version": "v3.0",
+        "robot_type": None,
+        "total_episodes": demos,
+        "total_frames": n,
+        "total_tasks": 1,
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200,
+        "fps": FPS,
+        "splits": {"train": f"0:{demos}"},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": None,
+        "features": {k: {**ft, "fps": FPS} for k, ft in features.items()},
+    }
+    (root / "meta/info.json").write_text(json.dumps(info, indent=4))
+    return root
+
+
+# ----------------------------------------------------------------------------------------- the reference
+
+
+def naive_loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int):
+    """The per-demo reference of Sec. 3.4: for each bin and each demo in it, mask the demo out and compute
+    median, residual norms and MAD of the rest (O(demos x frames x dims) per bin)."""
+    from pacer_curate.stats import MAD_SCALE, bin_rows
+    from pacer_curate.trust import LooStats
+
+    stats = LooStats.empty(*action.shape)
+    for _, rows in bin_rows(bin_index, bins):
+        a, e = action[rows], episode[rows]
+        demos = np.unique(e)
+        for i in demos:
+            mine, others = rows[e == i], e != i
+            if not others.any():
+                continue
+            anchor = np.median(a[others], axis=0)
+            r = np.linalg.norm(a[others] - anchor, axis=1)
+            med = np.median(r)
+            stats.anchor[mine] = anchor
+            stats.median_residual[mine] = med
+            stats.mad[mine] = MAD_SCALE * np.median(np.abs(r - med))
+            stats.support[mine] = demos.size - 1
+    return stats
+
+
+# ------------------------------------------------------------------------------------------------ worker
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def _config(quick: bool):
+    """The paper's method (Sec. 3.2-3.5): the ``paper`` preset where presets exist (learned phase, 96 bins,
+    z = r / MAD, the phase-only LOO anchor), else the defaults that were the paper's; ``quick``: 12 bins and
+    the time phase (no torch)."""
+    from pacer_curate.config import CurationConfig, PhaseConfig
+
+    if hasattr(CurationConfig, "from_preset"):
+        quick_overrides = {"bins": 12, "phase": {"method": "time"}} if quick else {}
+        return CurationConfig.from_preset("paper", **quick_overrides)
+    return CurationConfig(bins=12, phase=PhaseConfig(method="time")) if quick else CurationConfig()
+
+
+def _imports(quick: bool, lerobot: bool) -> float:
+    """Import what the timed run would import lazily (torch for the learned phase, LeRobot's I/O), so the
+    stage times measure work, not imports; returns the import time."""
+    t0 = time.perf_counter()
+    import pacer_curate.pipeline  # noqa: F401
+
+    if not quick:  # torch, and what its first optimiser step imports lazily
+        from pacer_curate.config import PhaseConfig
+        from pacer_curate.phase import estimate_phase
+
+        estimate_phase(np.zeros((8, 2)), np.repeat([0, 1], 4), PhaseConfig(steps=2, pairs_per_step=4), 0)
+    if lerobot:
+        import datasets  # noqa: F401
+        import lerobot.datasets.compute_stats  # noqa: F401
+        import lerobot.datasets.feature_utils  # noqa: F401
+        import lerobot.datasets.io_utils  # noqa: F401
+    return time.perf_counter() - t0
+
+
+def _count_exact_residuals() -> list[int]:
+    """Count the candidate pairs whose exact LOO residual the trust kernel forms (a counting wrapper)."""
+    from pacer_curate import trust
+
+    formed: list[int] = []
+    select = trust._select_pair
+
+    def counting(ranges, ids, *args):
+        formed.append(sum(int((stop - start).sum()) for start, stop in ranges))
+        return select(ranges, ids, *args)
+
+    trust._select_pair = counting
+    return formed
+
+
+def run_arrays(case: Case, quick: bool) -> dict:
+    from pacer_curate import pipeline
+
+    imports = _imports(quick, lerobot=False)
+    base = _peak_rss_mb()
+    data = make_arrays(case.demos, case.frames, case.dims)
+    cfg = _config(quick)
+    formed = _count_exact_residuals()
+    t0 = time.perf_counter()
+    res = pipeline.curate(data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"])
+    total = time.perf_counter() - t0
+    out = dict(timings=res.timings, total=total, rss_mb=_peak_rss_mb(), rss_imports_mb=base, imports=imports)
+    pairs = sum(
+        np.unique(data["episode"][res.bin == b]).size * int(np.sum(res.bin == b)) for b in range(cfg.bins)
+    )
+    out["exact_share"] = sum(formed) / max(pairs, 1)  # exact residuals formed / (demos x frames) pairs
+    if case.naive:
+        calls: list[int] = []
+
+        def naive(*args):
+            calls.append(1)
+            return naive_loo_statistics(*args)
+
+        saved, pipeline.loo_statistics = pipeline.loo_statistics, naive
+        try:
+            ref = pipeline.curate(
+                data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"]
+            )
+        finally:
+            pipeline.loo_statistics = saved
+        out["naive"] = dict(
+            timings=ref.timings,
+            called=bool(calls),
+            weights_identical=bool(np.array_equal(ref.weight, res.weight)),
+            targets_identical=bool(np.array_equal(ref.target, res.target)),
+        )
+    return out
+
+
+def _rss_now_mb() -> tuple[float, float]:
+    """(current RSS, peak RSS) in MB from /proc/self/status (Linux)."""
+    values = {}
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(("VmRSS:", "VmHWM:")):
+            key, value = line.split(":")
+            values[key] = int(value.split()[0]) / 1024.0
+    return values.get("VmRSS", 0.0), values.get("VmHWM", 0.0)
+
+
+TRACED = {
+    "pacer_curate.dataset_io": ["read_dataset", "write_curated"],
+    "pacer_curate.pipeline": [
+        "estimate_phase_report",
+        "estimate_phase",
+        "compute_ribbon",
+        "loo_statistics",
+        "choose_tangent",
+        "pseudo_labels",
+        "ema_smooth",
+    ],
+}
+"""Functions whose RSS before / peak during / after an end-to-end run records (the memory table)."""
+
+
+def _trace_memory() -> list[dict]:
+    """Wrap the stage functions of :data:`TRACED` so that each call logs RSS before, after and the peak."""
+    import importlib
+
+    log: list[dict] = []
+
+    def wrap(fn, name: str):
+        def traced(*args, **kwargs):
+            before, _ = _rss_now_mb()
+            result = fn(*args, **kwargs)
+            after, peak = _rss_now_mb()
+            log.append(dict(stage=name, before=before, after=after, peak=peak))
+            return result
+
+        return traced
+
+    for module_name, names in TRACED.items():
+        module = importlib.import_module(module_name)
+        for name in names:
+            if hasattr(module, name):
+                setattr(module, name, wrap(getattr(module, name), name))
+    return log
+
+
+def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
+    import pacer_curate
+
+    t_imports = time.perf_counter()
+    _imports(quick, lerobot=True)
+    import pacer_curate.curation  # noqa: F401  (and what it imports lazily: metrics, hub)
+    import pacer_curate.hub  # noqa: F401
+    import pacer_curate.metrics  # noqa: F401
+
+    imports = time.perf_counter() - t_imports
+    base = _peak_rss_mb()
+    memory = _trace_memory()
+    t0 = time.perf_counter()
+    report = pacer_curate.curate_dataset(data_dir / "in", data_dir / "out", _config(quick), overwrite=True)
+    total = time.perf_counter() - t0
+    record = getattr(report, "record", report)
+    return dict(
+        timings=record["timings_s"],
+        total=total,
+        rss_mb=_peak_rss_mb(),
+        rss_imports_mb=base,
+        imports=imports,
+        memory=memory,
+    )
+
+
+def worker(case: Case, quick: bool, data_dir: Path | None) -> None:
+    if case.kind == "build":
+        write_dataset(data_dir / "in", make_arrays(case.demos, case.frames, case.dims))
+        result: dict = {}
+    elif case.kind == "arrays":
+        result = run_arrays(case, quick)
+    else:
+        result = run_e2e(case, quick, data_dir)
+    print("RESULT " + json.dumps(result), flush=True)
+
+
+# ------------------------------------------------------------------------------------------------ driver
+
+
+def _spawn(case: Case, quick: bool, data_dir: Path | None, timeout: float) -> dict:
+    cmd = [sys.executable, "-m", "benchmarks.scale", "--worker", json.dumps(asdict(case))]
+    cmd += ["--quick"] if quick else []
+    cmd += ["--data", str(data_dir)] if data_dir else []
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1"}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    if proc.returncode or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"case {case.label} failed (exit {proc.returncode}): " + " | ".join(tail))
+    return json.loads(lines[-1][len("RESULT ") :])
+
+
+def run_case(case: Case, quick: bool, timeout: float) -> dict:
+    if case.kind == "arrays":
+        return _spawn(case, quick, None, timeout)
+    with tempfile.TemporaryDirectory(prefix="pacer-bench-") as tmp:
+        build = Case("build", case.demos, case.frames, case.dims)
+        _spawn(build, quick, Path(tmp), timeout)
+        return _spawn(case, quick, Path(tmp), timeout)
+
+
+def _stage(timings: dict, *names: str) -> float:
+    return float(sum(timings.get(n, 0.0) for n in names))
+
+
+def _fmt_s(x: float) -> str:
+    return f"{x:.2f}" if x < 10 else f"{x:.1f}"
+
+
+def render(results: list[tuple[Case, dict]], command: str, machine: str, quick: bool) -> str:
+    """The markdown of docs/performance.md from the measured cases (static sections included)."""
+    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    head = (
+        f"All figures on this page: `{command}` on {machine}, {when}"
+        f"{' (--quick smoke test, not a measurement)' if quick else ''}. Each case ran in a fresh "
+        "subprocess; peak RSS is that process's `ru_maxrss` (the imports' share in brackets: Python, numpy, "
+        "torch for the learned phase, LeRobot for the I/O). The box is shared, so times are upper bounds."
+    )
+    lines = ["# Performance and scale", "", head, "", "## Engine on arrays", ""]
+    lines += [
+        "`pacer_curate.pipeline.curate` on synthetic arrays (one task; the paper's method, "
+        "`CurationConfig.from_preset('paper')`: learned phase, 96 bins, z = r / MAD, the phase-only LOO "
+        "anchor whose statistics `pacer_curate.trust` computes). Times in seconds.",
+        "",
+        "| frames | demos x frames | dims | phase | ribbon | trust | repair | total | frames/s | peak RSS MB "
+        "| exact residuals formed | naive ribbon+trust+repair | speed-up | weights identical |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|",
+    ]
+    for case, r in results:
+        if case.kind != "arrays":
+            continue
+        t = r["timings"]
+        naive = r.get("naive")
+        fast = _stage(t, "ribbon", "trust", "repair")
+        cells = ["", "", "n/a"]
+        if naive:
+            slow = _stage(naive["timings"], "ribbon", "trust", "repair")
+            ok = naive["called"] and naive["weights_identical"] and naive["targets_identical"]
+            cells = [_fmt_s(slow), f"{slow / fast:.0f}x", "yes" if ok else "**NO**"]
+        lines.append(
+            f"| {case.total:,} | {case.demos} x {case.frames} | {case.dims} | {_fmt_s(t['phase'])} "
+            f"| {_fmt_s(t['ribbon'])} | {_fmt_s(t['trust'])} | {_fmt_s(t['repair'])} | {_fmt_s(r['total'])} "
+            f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
+            f"| {100 * r.get('exact_share', float('nan')):.1f}% | " + " | ".join(cells) + " |"
+        )
+    lines += [
+        "",
+        "The naive reference reruns the same pipeline on the same arrays with the per-demo loop "
+        "(`benchmarks.scale.naive_loo_statistics`: mask the demo out of its bin, `np.median`, "
+        "`np.linalg.norm`, `np.median` again) in place of `pacer_curate.trust.loo_statistics`; "
+        "'identical' means `np.array_equal` on every weight and target. 'Exact residuals formed' is the "
+        "share of the demos x frames pairs (summed over bins) whose LOO residual ||a_ju - alpha^(-i)|| the "
+        "kernel computes; the rest are only counted (see below).",
+        "",
+        "## End to end: LeRobot dataset in, curated LeRobot dataset out",
+        "",
+        "`pacer_curate.curate_dataset` on a LeRobot v3.0 dataset on local disk (float32 state and action, "
+        "no video), written with `benchmarks.scale.write_dataset`; `read` includes the checks, `write` the "
+        "data files, per-episode and global stats and metadata. Times in seconds.",
+        "",
+        "| frames | demos x frames | dims | read | phase | ribbon | trust | repair | write | total "
+        "| frames/s | peak RSS MB | imports (not in total) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for case, r in results:
+        if case.kind != "e2e":
+            continue
+        t = r["timings"]
+        lines.append(
+            f"| {case.total:,} | {case.demos} x {case.frames} | {case.dims} | {_fmt_s(t.get('read', 0))} "
+            f"| {_fmt_s(t.get('phase', 0))} | {_fmt_s(t.get('ribbon', 0))} | {_fmt_s(t.get('trust', 0))} "
+            f"| {_fmt_s(t.get('repair', 0))} | {_fmt_s(t.get('write', 0))} | {_fmt_s(r['total'])} "
+            f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
+            f"| {_fmt_s(r.get('imports', 0))} |"
+        )
+    lines += [
+        "",
+        "`total` is the `curate_dataset` call (it includes the input fingerprint and the run record, which "
+        "the stage columns do not); `imports` is the one-off import of torch, LeRobot, datasets and "
+        "scikit-learn that a fresh `pacer-curate` process pays on top.",
+    ]
+    lines += memory_table(results)
+    lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", STATIC]
+    return "\n".join(lines) + "\n"
+
+
+def memory_table(results: list[tuple[Case, dict]]) -> list[str]:
+    """RSS by stage of the largest end-to-end case (the stage functions' RSS before, peak, after)."""
+    e2e = [(c, r) for c, r in results if c.kind == "e2e" and r.get("memory")]
+    if not e2e:
+        return []
+    case, r = max(e2e, key=lambda cr: (cr[0].total, cr[0].demos))
+    lines = [
+        "",
+        f"RSS by stage, end to end at {case.total:,} frames ({case.demos} x {case.frames}, {case.dims}-D), "
+        f"MB (after the imports: {r['rss_imports_mb']:,.0f}); the peak is the process's high-water mark at "
+        "the end of the stage:",
+        "",
+        "| stage | RSS before | RSS after | peak so far |",
+        "|---|---:|---:|---:|",
+    ]
+    for row in r["memory"]:
+        before, after, peak = (f"{row[k]:,.0f}" for k in ("before", "after", "peak"))
+        lines.append(f"| `{row['stage']}` | {before} | {after} | {peak} |")
+    return lines
+
+
+def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, dims: int) -> dict | None:
+    for case, r in results:
+        if (case.kind, case.demos, case.frames, case.dims) == (kind, demos, frames, dims):
+            return r
+    return None
+
+
+def targets(results: list[tuple[Case, dict]]) -> list[str]:
+    out = []
+    r = _find(results, "arrays", 1000, 100, 14)
+    if r and r.get("naive"):
+        fast = _stage(r["timings"], "ribbon", "trust", "repair")
+        slow = _stage(r["naive"]["timings"], "ribbon", "trust", "repair")
+        same = r["naive"]["weights_identical"]
+        met = slow / fast >= 20 and same
+        out.append(
+            f"- ribbon+trust+repair >= 20x faster than the naive per-demo reference at 100k frames from 1000 "
+            f"demos, identical weights: **{'met' if met else 'not met'}** ({slow / fast:.0f}x, "
+            f"{fast:.2f} s vs {slow:.1f} s, weights {'identical' if same else 'DIFFERENT'})."
+        )
+    for demos, frames in [(1000, 1000), (5000, 200)]:
+        r = _find(results, "e2e", demos, frames, 14)
+        if r:
+            met = r["total"] < 60
+            fresh = r["total"] + r.get("imports", 0.0)
+            out.append(
+                f"- 1M frames ({demos} demos x {frames} frames, 14-D) end to end under 60 s: "
+                f"**{'met' if met else 'not met'}** for the `curate_dataset` call ({r['total']:.1f} s); a "
+                f"fresh process adds its one-off imports, {fresh:.1f} s in all "
+                f"({'under' if fresh < 60 else 'over'} 60 s)."
+            )
+    big = [(c, r) for c, r in results if c.total >= 1_000_000 and c.kind == "e2e"]
+    if big:
+        worst = max(r["rss_mb"] for _, r in big)
+        met = worst <= 1536
+        out.append(
+            f"- peak RSS at 1M frames <= 1.5 GB (end to end, imports included): "
+            f"**{'met' if met else 'not met'}** (worst {worst:,.0f} MB; see 'Where the memory goes')."
+        )
+    return out or ["- (no acceptance case in this run)"]
+
+
+STATIC = """## How the exact leave-one-out kernel scales
+
+`pacer_curate.trust` computes the statistics of Sec. 3.4 exactly (the same floats as masking each demo
+out and sorting the rest; `tests/engine/test_trust_kernel.py` checks this bit for bit against a per-demo
+loop, and the golden hashes of `tests/engine/test_golden_outputs.py` are unchanged) without a copy of the
+bin per demo:
+
+* the LOO median of every demo comes from one sort per coordinate and bin: the k-th smallest value not
+  owned by demo i sits at sorted position k + #{t : p_t - t <= k}, where p_t are the positions of the demo's
+  own values (one `searchsorted`), so the anchors cost O(n_b d log n_b) per bin instead of
+  O(D_b n_b d log n_b);
+* the median and MAD of the other demos' residuals r_ju^(-i) = ||a_ju - alpha^(-i)|| are order statistics
+  of D_b x n_b numbers per bin, but all of them are within delta_i = ||alpha^(-i) - p|| of rho_j =
+  ||a_j - p|| for one reference point p of the bin (triangle inequality). Frames whose bound lies wholly
+  below or above the selection window are only counted; the exact residual (with `np.linalg.norm`'s own
+  arithmetic, so the selected values are the same floats) is formed only inside the window (the 'exact
+  residuals formed' column above; `test_large_bins_match_and_touch_few_frames_exactly` bounds it), and
+  never as a demos x frames x dims array.
+
+## Where the memory goes
+
+One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage table above:
+
+* **imports** (before any data): torch (~500 MB resident once imported, needed by the learned phase and
+  by LeRobot's I/O modules), LeRobot, datasets, pandas, scikit-learn. This floor alone is more than half of
+  a 1.5 GB budget; it is not data.
+* **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
+  and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
+* **phase** (`phase.estimate_phase_report`, another module): its phase-quality report adds a transient
+  peak on top.
+* **the group stage of `pacer_curate.pipeline`** (the lead's file) holds, per frame, `work` (action /
+  pace), `stats.anchor`, the per-frame ribbon `direction`, the `anchor` fallback (`np.where`), `target`
+  and the temporaries of `choose_tangent` (`np.diff(state)` and masked copies), `pseudo_labels` (y1,
+  parallel, y2) and `ema_smooth` (a copy): the process peak is reached here, in `pseudo_labels`. Gathering
+  `direction` and `beta` per bin instead of per frame, masking `choose_tangent`'s differences in place,
+  and working in place in `pseudo_labels` would remove most of these (N, d) float64 temporaries.
+* **trust** (`pacer_curate.trust`, this work): the (N, d) anchor of `LooStats` plus O(n_b d) per bin and
+  the candidate pairs, chunked at `_CHUNK_ELEMENTS` (4M elements, 32 MB) per block; no demos x frames x
+  dims array, no per-demo copy of a bin.
+* **writing** (`dataset_io.write_curated`, this work): the arrow columns of the new features (float32) and
+  per-episode stats from blocks of equal-length episodes (`_STATS_BLOCK`, 4M comparisons, instead of
+  LeRobot's 5000-bin histogram per dimension and episode: the same floats, checked in
+  `tests/engine/test_performance.py`); data files are written on up to 4 threads, byte-identical to
+  sequential writes.
+
+## Beyond one machine: Ray
+
+`pacer_curate.ray_engine.curate_ray(state, action, episode_index, config, *, group=None, frame_index=None,
+address=None)` has the signature and result of `pacer_curate.pipeline.curate` (plus `progress` and
+`blocks`). Install the extra: `pip install 'pacer-curate[ray]'`.
+
+How the work divides:
+
+* tasks (groups) are independent, and within a task the phase bins are independent for the leave-one-out
+  statistics, but a bin's values must meet in one place for exact medians: the unit of work is a block of
+  whole (task, bin) cells. Bins are cut into blocks of about equal frame counts (`BLOCKS_PER_CPU` = 4 per
+  cluster CPU), each block runs `pacer_curate.trust.loo_statistics` in one Ray task, and the results are
+  scattered back by frame (`ray_loo_statistics`);
+* the phase is fitted on the driver, per task, on all of the task's states with the local seed, so the
+  phases (and bins) are the same numbers as locally; the ribbon (per-bin medians) and the repair (a
+  per-frame map) are linear in the frames and run on the driver in the local engine's own code;
+* hence the same floats as the local engine (`tests/engine/test_ray_engine.py` compares 200-demo datasets
+  on a 2-CPU in-process cluster).
+
+On a real cluster (Ray >= 2.50; the nodes need pacer-curate installed, e.g. through a runtime env):
+
+```bash
+ray job submit --address http://HEAD:8265 \\
+    --runtime-env-json '{"pip": ["pacer-curate[ray]"]}' \\
+    -- python -m pacer_curate.ray_engine \\
+       s3://bucket/lerobot/my_dataset s3://bucket/lerobot/my_dataset_pacer --address auto
+```
+
+`python -m pacer_curate.ray_engine IN OUT` reads IN from a local folder or any pyarrow filesystem URI
+(`s3://`, `gs://`, `hdfs://`, `abfs://`; credentials as pyarrow resolves them, e.g. the usual AWS
+environment variables): it is staged to local disk with `pyarrow.fs.copy_files`, curated with the LOO
+statistics on the cluster, written locally and uploaded to OUT. In Python:
+
+```python
+from pacer_curate.ray_engine import curate_ray, curate_dataset_ray
+result = curate_ray(state, action, episode_index, config, group=task, frame_index=frame, address="auto")
+record = curate_dataset_ray("s3://bucket/in", "s3://bucket/out", config, address="auto")
+```
+
+What does not scale out yet: the arrays pass through the driver (one machine must hold N x d float64), and
+the learned phase trains on the driver (a sample of pairs; it is a small MLP). For data beyond one
+machine's memory, the next step is to read the parquet with `ray.data.read_parquet`, group by (task, bin)
+with `groupby(...).map_groups(...)` for the LOO statistics and run the repair as `map_batches` by episode.
+"""
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.scale", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny cases, a smoke test in seconds")
+    parser.add_argument("--no-e2e", action="store_true", help="skip the dataset read+write cases")
+    parser.add_argument("--case", action="append", default=[], help="kind:demos:frames:dims[:naive]")
+    parser.add_argument("--out", type=Path, default=None, help=f"markdown to write (default {DOC})")
+    parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per case")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--data", type=Path, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        worker(Case(**json.loads(args.worker)), args.quick, args.data)
+        return
+
+    cases = QUICK if args.quick else FULL
+    if args.case:
+        cases = []
+        for spec in args.case:
+            kind, demos, frames, dims, *flag = spec.split(":")
+            cases.append(Case(kind, int(demos), int(frames), int(dims), naive=flag == ["naive"]))
+    if args.no_e2e:
+        cases = [c for c in cases if c.kind != "e2e"]
+    sys.path.insert(0, str(ROOT))
+    from recipes.machine import describe_machine
+
+    results = []
+    for case in cases:
+        t0 = time.perf_counter()
+        try:
+            result = run_case(case, args.quick, args.timeout)
+        except RuntimeError as err:  # a shared checkout can be mid-edit for a moment: one retry
+            print(f"{case.label}: {err}; retrying once in 30 s", flush=True)
+            time.sleep(30)
+            result = run_case(case, args.quick, args.timeout)
+        results.append((case, result))
+        print(
+            f"{case.label}{' +naive' if case.naive else ''}: {result['total']:.2f} s curate, "
+            f"peak {result['rss_mb']:.0f} MB ({time.perf_counter() - t0:.0f} s wall)",
+            flush=True,
+        )
+    command = "python -m benchmarks.scale" + (" " + " ".join(argv) if argv else "")
+    if argv is None and len(sys.argv) > 1:
+        command = "python -m benchmarks.scale " + " ".join(sys.argv[1:])
+    text = render(results, command, describe_machine(), args.quick)
+    out = args.out or (None if args.quick else DOC)
+    if out is None:
+        print(text)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+        print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

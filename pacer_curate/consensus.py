@@ -1,0 +1,511 @@
+"""Consensus and trust beyond the paper (all "not in the paper"): a state-conditioned anchor, pooled evidence.
+
+The paper's anchor alpha_a^(-i)[b] (Sec. 3.4) is the median action of the *other* demos at the same phase,
+whatever state the frame is in. An operator closes the loop on the state: a frame that is off the path
+(after a slip, or just a demo that runs a little wide) carries a corrective command that the phase-only
+median does not have, so its residual is large, its trust low, and the repair of Sec. 3.5 pulls its label
+toward the phase-only consensus: the corrective feedback is stripped from the labels. This module conditions
+the anchor on the state (Sec. "State-conditioned anchor" of docs/method.md):
+
+    alpha_a^(-i)[b], alpha_s^(-i)[b]   LOO medians of the other demos' actions and states in bin b
+    G  = argmin_G sum_f v_f ||(a_f - alpha_a^(-i)[b_f]) - G (x_f - alpha_s^(-i)[b_f])||^2 + ridge    (IRLS)
+    a_hat = alpha_a^(-i)[b] + G (x - alpha_s^(-i)[b])                       the state-conditioned anchor
+    r = ||a - a_hat||                                                       (or the windowed residual)
+    z = max(r - median r^(-i)[b], 0) / (MAD^(-i)[b] + eps)                 over the other demos' frames
+    w = max(Tukey_c(z), w_min)
+
+and pools the evidence over neighbouring frames of the same demo (a slip is a segment, not a frame):
+
+* ``pool="residual"``: r is the norm of the residual *vector* averaged over a centred window of the demo
+  (a matched filter for a constant slip bias: the operator's white noise averages out, the bias does not);
+* ``pool="median"``: z is replaced by its running median over the window (an isolated noisy frame is
+  ignored, a segment at least half a window long keeps its evidence).
+
+Every function is vectorised over frames (loops run over bins, demos or IRLS iterations only) and
+deterministic; nothing here draws random numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pacer_curate.stats import MAD_SCALE, bin_rows, episode_runs
+from pacer_curate.trust import LooStats, loo_statistics, pooled_statistics, tukey_weight
+
+_WINDOW_ELEMENTS = 4_000_000
+"""Bound on the (frames x window x dims) block of a running median."""
+StatsFn = Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats]
+
+
+def scale_of(values: np.ndarray) -> np.ndarray:
+    """Per-column robust scale: 1.4826 MAD, falling back to the std, then to 1 (never 0)."""
+    med = np.median(values, axis=0)
+    mad = MAD_SCALE * np.median(np.abs(values - med), axis=0)
+    std = values.std(axis=0)
+    scale = np.where(mad > 1e-12, mad, std)
+    return np.where(scale > 1e-12, scale, 1.0)
+
+
+def _centred_tukey(residual: np.ndarray, c: float) -> np.ndarray:
+    """IRLS weights: Tukey biweight of the centred robust z of a set of residual norms (no floor)."""
+    med = np.median(residual)
+    mad = MAD_SCALE * np.median(np.abs(residual - med))
+    if mad <= 1e-12:
+        return np.ones_like(residual)
+    z = np.maximum(residual - med, 0.0) / mad
+    return np.where(z <= c, (1.0 - (z / c) ** 2) ** 2, 0.0)
+
+
+def _ridge_solve(u: np.ndarray, y: np.ndarray, v: np.ndarray, ridge: float) -> np.ndarray:
+    """argmin_B sum_f v_f ||y_f - B u_f||^2 + lam ||B||^2, lam = ridge tr(U'VU) / d_x; B is (d_y, d_x)."""
+    uv = u * v[:, None]
+    gram = uv.T @ u
+    lam = ridge * np.trace(gram) / max(u.shape[1], 1)
+    gram[np.diag_indices_from(gram)] += lam + 1e-12
+    return np.linalg.solve(gram, uv.T @ y).T
+
+
+def robust_gain(
+    dx: np.ndarray, da: np.ndarray, *, ridge: float, tukey_c: float = 4.685, iters: int = 5
+) -> np.ndarray:
+    """The state-feedback map G of the state-conditioned anchor, by ridge-regularised Tukey IRLS.
+
+    Fits da ~ G dx, with dx = x - alpha_s^(-i)[b] and da = a - alpha_a^(-i)[b] (not in the paper). The
+    state deviations are scaled per dimension by their robust scale first, so the ridge
+    lam = ``ridge`` * (mean eigenvalue of the weighted scaled Gram matrix) is unit-free and shrinks the
+    directions in which the demos barely vary (many state dimensions, few demos) toward G = 0, i.e. toward
+    the paper's phase-only anchor. IRLS starts from the unit-weight ridge fit; each of ``iters`` rounds
+    weights frames by the Tukey biweight of the centred z of their residual norms, so slip frames do not
+    bend G.
+
+    Args:
+        dx: (n, d_x) state deviations; da: (n, d_a) action deviations (rows without support removed).
+
+    Returns:
+        G: (d_a, d_x), in the original (unscaled) units.
+    """
+    if dx.shape[0] < 2:
+        return np.zeros((da.shape[1], dx.shape[1]))
+    scale = scale_of(dx)
+    u = dx / scale
+    v = np.ones(len(u))
+    g = _ridge_solve(u, da, v, ridge)
+    for _ in range(iters):
+        v = _centred_tukey(np.linalg.norm(da - u @ g.T, axis=1), tukey_c)
+        if v.sum() <= 0:
+            break
+        g = _ridge_solve(u, da, v, ridge)
+    return g / scale[None, :]
+
+
+def per_bin_gain(
+    dx: np.ndarray,
+    da: np.ndarray,
+    bin_index: np.ndarray,
+    bins: int,
+    g_global: np.ndarray,
+    *,
+    prior: float,
+    tukey_c: float = 4.685,
+) -> np.ndarray:
+    """G_b per bin, shrunk toward the global G (``state_gain='per_bin'``; not in the paper).
+
+    G_b = argmin sum_{f in b} v_f ||da_f - G dx_f||^2 + lam_b ||G - G_global||^2 (scaled units), with
+    lam_b = ``prior`` * tr(U_b' V U_b) / d_x, v_f the Tukey weights of the global fit's residuals. One
+    (d_x x d_x) solve per bin, all bins batched. Returns (bins, d_a, d_x); empty bins get G_global.
+    """
+    d_a, d_x = da.shape[1], dx.shape[1]
+    out = np.broadcast_to(g_global, (bins, d_a, d_x)).copy()
+    if dx.shape[0] < 2:
+        return out
+    scale = scale_of(dx)
+    u = dx / scale
+    gs = g_global * scale[None, :]  # the global map in scaled units
+    v = _centred_tukey(np.linalg.norm(da - u @ gs.T, axis=1), tukey_c)
+    grams = np.zeros((bins, d_x, d_x))
+    rhs = np.zeros((bins, d_x, d_a))
+    uv = u * v[:, None]
+    np.add.at(grams, bin_index, uv[:, :, None] * u[:, None, :])
+    np.add.at(rhs, bin_index, uv[:, :, None] * da[:, None, :])
+    lam = prior * np.trace(grams, axis1=1, axis2=2) / d_x + 1e-9 * (1.0 + np.trace(grams, axis1=1, axis2=2))
+    eye = np.eye(d_x)[None]
+    grams = grams + lam[:, None, None] * eye
+    rhs = rhs + lam[:, None, None] * gs.T[None]
+    filled = np.bincount(bin_index, minlength=bins) > 0
+    sol = np.linalg.solve(grams[filled], rhs[filled])  # (k, d_x, d_a)
+    out[filled] = np.transpose(sol, (0, 2, 1)) / scale[None, None, :]
+    return out
+
+
+def _masked_median(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Median over axis 1 of (n, m, d) ``values`` where ``keep`` (n, m) is True (>= 1 kept per row)."""
+    block = np.where(keep[:, :, None], values, np.nan)
+    ordered = np.sort(block, axis=1)  # NaN last
+    count = keep.sum(axis=1)
+    rows = np.arange(values.shape[0])
+    lo, hi = (count - 1) // 2, count // 2
+    return 0.5 * (ordered[rows, lo] + ordered[rows, hi])
+
+
+def aligned_statistics(
+    state: np.ndarray,
+    action: np.ndarray,
+    bin_index: np.ndarray,
+    episode: np.ndarray,
+    bins: int,
+    window: int,
+    leave_one_out: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame LOO medians of the other demos' frames *nearest in state* (``align='nearest'``).
+
+    For a frame of demo i in bin b, each other demo j contributes the one frame u*(j) nearest to x_{i,t}
+    (Euclidean, states scaled per dimension by their robust scale) among its frames in bins b - window ..
+    b + window; then alpha_a^(-i)(t) = median_j a_{j,u*(j)} and alpha_s^(-i)(t) = median_j x_{j,u*(j)}
+    (coordinate-wise). This aligns the demos along the path inside the phase window, so a demo that is
+    merely ahead or behind in time (pace) is compared with the others at the same place, not at the same
+    phase (not in the paper). Loops run over bins; each bin is one (queries x demos x candidates) block.
+
+    With ``leave_one_out=False`` (the ablation) the frame's own demo votes too (its nearest point is the
+    frame itself).
+
+    Returns:
+        alpha_a (N, d_a), alpha_s (N, d_x), support (N,) (number of other demos; 0 where none: NaN rows).
+    """
+    n, d_a = action.shape
+    alpha_a = np.full((n, d_a), np.nan)
+    alpha_s = np.full(state.shape, np.nan)
+    support = np.zeros(n, dtype=np.int64)
+    scaled = state / scale_of(state)
+    count = np.bincount(bin_index, minlength=bins)
+    order = np.argsort(bin_index, kind="stable")
+    bounds = np.r_[0, np.cumsum(count)]
+    for b in np.flatnonzero(count):
+        queries = order[bounds[b] : bounds[b + 1]]
+        cand = order[bounds[max(b - window, 0)] : bounds[min(b + window, bins - 1) + 1]]
+        demos, owner = np.unique(episode[cand], return_inverse=True)
+        if demos.size < 2:
+            continue
+        # padded (demos x candidates) table of frame indices
+        per = np.bincount(owner, minlength=demos.size)
+        sort = np.argsort(owner, kind="stable")
+        slot = np.arange(cand.size) - np.repeat(np.r_[0, np.cumsum(per)[:-1]], per)
+        table = np.full((demos.size, per.max()), -1)
+        table[owner[sort], slot] = cand[sort]
+        valid = table >= 0
+        cand_x = scaled[np.maximum(table, 0)].reshape(-1, scaled.shape[1])  # (demos * slots, d_x)
+        query_x = scaled[queries]
+        # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product for the whole block
+        dist = (
+            np.sum(query_x**2, axis=1)[:, None]
+            + np.sum(cand_x**2, axis=1)[None, :]
+            - 2.0 * query_x @ cand_x.T
+        ).reshape(len(queries), demos.size, -1)
+        dist = np.where(valid[None], dist, np.inf)
+        nearest = table[np.arange(demos.size)[None, :], np.argmin(dist, axis=2)]  # (q, demos)
+        keep = demos[None, :] != episode[queries][:, None]
+        support[queries] = keep.sum(axis=1)
+        if not leave_one_out:
+            keep = np.ones_like(keep)
+        ok = support[queries] > 0
+        q = queries[ok]
+        near_s, near_a = _project_on_path(scaled[q], nearest[ok], state, action, scaled, episode)
+        alpha_a[q] = _masked_median(near_a, keep[ok])
+        alpha_s[q] = _masked_median(near_s, keep[ok])
+    return alpha_a, alpha_s, support
+
+
+def _project_on_path(
+    query: np.ndarray,
+    nearest: np.ndarray,
+    state: np.ndarray,
+    action: np.ndarray,
+    scaled: np.ndarray,
+    episode: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest point of each other demo's *polyline* to the query (not only its nearest frame).
+
+    For the nearest frame u of demo j, the query is projected on the segments (u-1, u) and (u, u+1) of the
+    same demo; the closer projection gives the matched state and the linearly interpolated action. This
+    removes the frame-spacing jitter of the nearest-frame match (a smooth anchor along the path).
+
+    Args:
+        query: (q, d_x) scaled query states; nearest: (q, D) nearest frame per other demo.
+
+    Returns:
+        (q, D, d_x) matched states and (q, D, d_a) matched actions (original units).
+    """
+    n = len(episode)
+    base_x = scaled[nearest]
+    best_s, best_a = state[nearest], action[nearest]
+    offset = query[:, None, :] - base_x
+    base_d = np.einsum("qjd,qjd->qj", offset, offset)
+    best_d = base_d.copy()
+    for step in (1, -1):
+        other = np.clip(nearest + step, 0, n - 1)
+        valid = (episode[other] == episode[nearest]) & (other != nearest)
+        seg = scaled[other] - base_x
+        length2 = np.einsum("qjd,qjd->qj", seg, seg)
+        dot = np.einsum("qjd,qjd->qj", offset, seg)
+        t = np.where(valid & (length2 > 0), np.clip(dot / np.where(length2 > 0, length2, 1.0), 0.0, 1.0), 0.0)
+        dist = base_d - 2.0 * t * dot + t**2 * length2  # ||offset - t seg||^2
+        rows = np.nonzero(dist < best_d)
+        if rows[0].size:
+            u, v, tt = nearest[rows], other[rows], t[rows][:, None]
+            best_s[rows] = state[u] + tt * (state[v] - state[u])
+            best_a[rows] = action[u] + tt * (action[v] - action[u])
+            best_d[rows] = dist[rows]
+    return best_s, best_a
+
+
+@dataclass
+class Consensus:
+    """Per-frame anchor, residual, z and support of a consensus (NaN-free; unsupported rows: anchor = a)."""
+
+    anchor: np.ndarray  # (N, d_a)
+    residual: np.ndarray  # (N,)
+    z: np.ndarray  # (N,)
+    support: np.ndarray  # (N,) other demos in the bin
+    gain: np.ndarray | None = None  # (d_a, d_x) or (B, d_a, d_x): the state map G (None: phase-only)
+    weight: np.ndarray | None = None  # (N,) trust w, once computed
+
+
+def window_mean(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
+    """Mean of ``values`` (N, ...) over a centred window of ``window`` frames, truncated at demo ends.
+
+    Frames must be sorted by (episode, frame). Cumulative sums, no loop over frames.
+    """
+    if window <= 1:
+        return values.copy()
+    h = window // 2
+    starts, lengths = episode_runs(episode)
+    start = np.repeat(starts, lengths)
+    end = np.repeat(starts + lengths, lengths)  # exclusive
+    idx = np.arange(len(episode))
+    lo, hi = np.maximum(idx - h, start), np.minimum(idx + h + 1, end)
+    csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+    count = (hi - lo).reshape((-1,) + (1,) * (values.ndim - 1))
+    return (csum[hi] - csum[lo]) / count
+
+
+def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
+    """Running median of (N,) or (N, d) ``values`` over a centred window, truncated at demo ends.
+
+    Frames must be sorted by (episode, frame); coordinate-wise for 2-D input. Each frame's window is one
+    row of an (N, window) block (chunked to bound memory), sorted with NaN outside the demo. NaN values
+    are missing: the median is over the finite values of the window (NaN where there are none).
+    """
+    if window <= 1:
+        return values.copy()
+    flat = values.reshape(len(values), -1)
+    h = window // 2
+    starts, lengths = episode_runs(episode)
+    start = np.repeat(starts, lengths)
+    end = np.repeat(starts + lengths, lengths)
+    offsets = np.arange(-h, h + 1)
+    out = np.empty_like(flat, dtype=np.float64)
+    step = max(1, _WINDOW_ELEMENTS // (window * flat.shape[1]))
+    for c0 in range(0, len(flat), step):  # chunks of frames, not single frames
+        idx = np.arange(c0, min(c0 + step, len(flat)))
+        nb = idx[:, None] + offsets[None, :]
+        inside = (nb >= start[idx, None]) & (nb < end[idx, None])
+        block = np.where(inside[:, :, None], flat[np.clip(nb, 0, len(flat) - 1)], np.nan)
+        ordered = np.sort(block, axis=1)  # NaN last
+        m = np.isfinite(block).sum(axis=1)  # (chunk, d)
+        rows = np.arange(len(idx))[:, None]
+        cols = np.arange(flat.shape[1])[None, :]
+        lo, hi = np.maximum(m - 1, 0) // 2, m // 2
+        med = 0.5 * (
+            ordered[rows, np.minimum(lo, window - 1), cols] + ordered[rows, np.minimum(hi, window - 1), cols]
+        )
+        out[idx] = np.where(m > 0, med, np.nan)
+    return out.reshape(values.shape)
+
+
+def loo_spread(
+    residual: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int, leave_one_out: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """(median r^(-i)[b], MAD^(-i)[b]) of the *other* demos' residuals in the frame's bin (NaN: no support).
+
+    The residuals are per-frame numbers (each frame's own, against its own anchor); their LOO median is the
+    1-D LOO median, and MAD^(-i) = 1.4826 median |r_j - median r^(-i)| over the others' frames, which is
+    what :func:`pacer_curate.trust.loo_statistics` returns as ``median_residual`` for 1-D values.
+    """
+    fn = loo_statistics if leave_one_out else _pooled
+    stats = fn(residual[:, None], bin_index, episode, bins)
+    return stats.anchor[:, 0], MAD_SCALE * stats.median_residual
+
+
+def _pooled(values: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
+    return pooled_statistics(values, bin_index, bins)
+
+
+def state_consensus(
+    action: np.ndarray,
+    state: np.ndarray,
+    bin_index: np.ndarray,
+    episode: np.ndarray,
+    bins: int,
+    action_stats: LooStats,
+    *,
+    anchor: str = "state",
+    align: str = "bin",
+    align_window: int = 4,
+    gain_scope: str = "global",
+    gain_ridge: float = 0.1,
+    gain_prior: float = 1.0,
+    gain_fit: str = "level",
+    z_window: int = 1,
+    pool: str = "residual",
+    detrend_window: int = 0,
+    pace_window: int = 0,
+    baseline_exclude: float = 0.0,
+    leave_one_out: bool = True,
+    eps: float = 1e-6,
+    tukey_c: float = 4.685,
+) -> Consensus:
+    """Anchor, residual and centred z of every frame (frames sorted by (episode, frame)); not in the paper.
+
+    Args:
+        action_stats: the LOO (or pooled) statistics of ``action`` per bin (its ``.anchor`` is
+            alpha_a^(-i)[b]), as the pipeline already computed them.
+        anchor: ``state`` (a_hat = alpha_a^(-i)[b] + G (x - alpha_s^(-i)[b])) or ``phase`` (the paper's
+            alpha_a^(-i)[b]; with ``z_window`` > 1 this is temporal pooling alone).
+        gain_scope: one global G (``global``) or one per bin shrunk toward it (``per_bin``).
+        gain_ridge: ridge of the global G (see :func:`robust_gain`); gain_prior: shrinkage of G_b to G.
+        z_window: frames of the pooling window (odd; 1 = per-frame evidence as in the paper).
+        pool: ``residual`` (norm of the windowed mean residual vector) or ``median`` (running median of z).
+
+    The z of a frame is always judged against the other demos' frames of its bin, computed the same way
+    (their own anchors and the same pooling), so the calibration holds whatever the dimension.
+    """
+    support = action_stats.support
+    if anchor == "state" and align == "nearest":
+        raw_a, raw_s, support = aligned_statistics(
+            state, action, bin_index, episode, bins, align_window, leave_one_out
+        )
+    else:
+        raw_a = action_stats.anchor
+        raw_s = None
+    supported = support > 0
+    alpha_a = np.where(supported[:, None], np.nan_to_num(raw_a), action)
+    gain = None
+    if anchor == "state":
+        if raw_s is None:
+            fn = loo_statistics if leave_one_out else _pooled
+            raw_s = fn(state, bin_index, episode, bins).anchor
+        alpha_s = np.where(supported[:, None], np.nan_to_num(raw_s), state)
+        dx, da = state - alpha_s, action - alpha_a
+        if gain_fit == "difference":
+            # first differences within demos: a constant slip bias (and a slow pace) cancels, so the fit sees
+            # how the command changes as the state error changes, not which frames happen to be biased
+            same = np.r_[episode[1:] == episode[:-1], False] & supported & np.r_[supported[1:], False]
+            nxt = np.flatnonzero(same) + 1
+            g = robust_gain(dx[nxt] - dx[nxt - 1], da[nxt] - da[nxt - 1], ridge=gain_ridge, tukey_c=tukey_c)
+        else:
+            g = robust_gain(dx[supported], da[supported], ridge=gain_ridge, tukey_c=tukey_c)
+        if gain_scope == "per_bin":
+            gain = per_bin_gain(
+                dx[supported], da[supported], bin_index[supported], bins, g, prior=gain_prior, tukey_c=tukey_c
+            )
+            a_hat = alpha_a + np.einsum("nax,nx->na", gain[bin_index], dx)
+        else:
+            gain = g
+            a_hat = alpha_a + dx @ g.T
+        a_hat = np.where(supported[:, None], a_hat, action)
+    else:
+        a_hat = alpha_a
+    error = action - a_hat
+    usable = supported.copy()  # frames that may inform the demo's own slow baselines (pace, detrend)
+    if baseline_exclude > 0 and (pace_window > 1 or detrend_window > 1):
+        r0 = np.linalg.norm(error, axis=1)
+        med0, mad0 = loo_spread(r0, bin_index, episode, bins, leave_one_out)
+        z0 = np.maximum(r0 - np.nan_to_num(med0), 0.0) / (np.nan_to_num(mad0) + eps)
+        usable &= ~(z0 > baseline_exclude)  # a first-pass suspect does not set the demo's own baseline
+    if pace_window > 1:  # the demo's own local pace: a ~ (1 + rho_t) alpha_a + G dx, rho_t slowly varying
+        base = alpha_a
+        norm2 = np.sum(base**2, axis=1)
+        floor = (0.1 * np.median(np.sqrt(norm2[supported]))) ** 2 if supported.any() else 1.0
+        ratio = np.where(usable, np.sum(error * base, axis=1) / (norm2 + floor + 1e-300), np.nan)
+        rho = np.nan_to_num(window_median(ratio, episode, pace_window))
+        a_hat = np.where(supported[:, None], a_hat + rho[:, None] * base, action)
+        error = action - a_hat
+    if detrend_window > 1:  # keep the demo's own slow departure in the anchor: a - error stays the target
+        trend = window_median(np.where(usable[:, None], error, np.nan), episode, detrend_window)
+        error = error - np.nan_to_num(trend)
+        a_hat = np.where(supported[:, None], action - error, action)
+    if pool == "residual" and z_window > 1:
+        error = window_mean(error, episode, z_window)
+    residual = np.linalg.norm(error, axis=1)
+    med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out)
+    ok = supported & np.isfinite(med)
+    z = np.where(ok, np.maximum(residual - np.nan_to_num(med), 0.0) / (np.nan_to_num(mad) + eps), 0.0)
+    if pool == "median" and z_window > 1:
+        z = np.where(ok, window_median(z, episode, z_window), 0.0)
+    return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain)
+
+
+def consensus_weight(z: np.ndarray, support: np.ndarray, tukey_c: float, w_min: float) -> np.ndarray:
+    """w = max(Tukey_c(z), w_min) where other demos reach the bin, else 1 (Sec. 3.4 with the new z)."""
+    return np.where(support > 0, tukey_weight(z, tukey_c, w_min), 1.0)
+
+
+def bin_count(bin_index: np.ndarray, bins: int) -> int:
+    """Number of non-empty bins (a helper for reports)."""
+    return sum(1 for _ in bin_rows(bin_index, bins))
+
+
+def uses_consensus(cfg) -> bool:
+    """Whether a :class:`~pacer_curate.config.CurationConfig` asks for anything of this module."""
+    return (
+        cfg.anchor != "phase"
+        or cfg.detrend_window > 1
+        or cfg.z_window > 1
+        or cfg.pace_window > 1
+        or cfg.z_deadzone > 0
+    )
+
+
+def curate_consensus(
+    work: np.ndarray,
+    state: np.ndarray,
+    bin_index: np.ndarray,
+    episode: np.ndarray,
+    stats: LooStats,
+    cfg,
+) -> Consensus:
+    """The trust stage of the pipeline for the options of this module (frames sorted by (episode, frame)).
+
+    ``stats`` are the pipeline's LOO (or pooled) statistics of ``work`` (the actions, pace-normalised with
+    ``residual='pace'``). Returns the consensus with ``weight`` = max(Tukey_c(z), w_min) (1 where no other
+    demo reaches the bin); its ``anchor`` is what the repair of Sec. 3.5 pulls a label toward.
+    """
+    con = state_consensus(
+        work,
+        state,
+        bin_index,
+        episode,
+        cfg.bins,
+        stats,
+        anchor=cfg.anchor,
+        align=cfg.align,
+        align_window=cfg.align_window,
+        gain_scope=cfg.gain_scope,
+        gain_ridge=cfg.gain_ridge,
+        gain_prior=cfg.gain_prior,
+        gain_fit=cfg.gain_fit,
+        z_window=cfg.z_window,
+        pool=cfg.z_pool,
+        detrend_window=cfg.detrend_window,
+        pace_window=cfg.pace_window,
+        baseline_exclude=cfg.baseline_exclude,
+        leave_one_out=cfg.leave_one_out,
+        eps=cfg.eps,
+        tukey_c=cfg.tukey_c,
+    )
+    con.weight = consensus_weight(
+        np.maximum(con.z - cfg.z_deadzone, 0.0), con.support, cfg.tukey_c, cfg.w_min
+    )
+    return con

@@ -1,0 +1,133 @@
+"""``python -m recipes.regimes``: the regime benchmark (curation that makes policies better, or not).
+
+For each cell of a grid of demonstration regimes (slip magnitude, length, direction, slips per demo,
+operator gain, number of demos, pace variation, dimension, fraction of demos with slips), for each seed,
+every row's labels are curated, all (row, seed) policies of the cell are trained as one batched MLP, and
+each is rolled out closed loop after 250 and 2,000 optimiser steps of the same run. Writes the report
+(``--out``, default docs/results/regimes.md), its heat map next to it, and the raw numbers as JSON.
+
+``--quick`` runs a tiny version (2 cells, 1 seed, 60 steps, quick checks) in about a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from pacer_curate.config import CurationConfig
+
+from .checks import run_checks
+from .grid import (
+    BUDGETS,
+    CELLS,
+    NEW,
+    REPORT_SEEDS,
+    ROWS,
+    SANITY_CELLS,
+    TIME_PHASE,
+    TUNE_CELLS,
+    TUNE_SEEDS,
+    CellResult,
+    run_cell,
+)
+from .write import write_report
+
+NOTES = Path(__file__).with_name("notes.md")
+"""Hand-written interpretation appended to the report (what the numbers mean, what fails and why)."""
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m recipes.regimes",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--quick", action="store_true", help="tiny grid for tests (about a minute)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help=f"default {list(REPORT_SEEDS)}")
+    p.add_argument(
+        "--tune", action="store_true", help=f"the tuning run: seeds {list(TUNE_SEEDS)}, tuning cells"
+    )
+    p.add_argument("--cells", nargs="+", default=None, help="subset of cells by name")
+    p.add_argument("--jobs", type=int, default=2, help="cells run at the same time (processes)")
+    p.add_argument("--out", type=Path, default=None, help="report (default docs/results/regimes.md)")
+    p.add_argument(
+        "--json", type=Path, default=None, help="raw results (default outputs/regimes/<name>.json)"
+    )
+    p.add_argument("--cache", type=Path, default=Path("outputs/regimes/cache"), help="curated-label cache")
+    p.add_argument("--no-checks", action="store_true", help="skip the acceptance checks")
+    return p.parse_args(argv)
+
+
+def _cell_job(args: tuple) -> dict:
+    regime, rows, seeds, kw = args
+    return run_cell(regime, rows, seeds, **kw).to_json()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    started = time.time()
+    cells = list(CELLS) + list(SANITY_CELLS)
+    if args.tune:
+        cells = [c for c in cells if c.name in TUNE_CELLS]
+    if args.cells:
+        unknown = set(args.cells) - {c.name for c in cells}
+        if unknown:
+            raise SystemExit(f"unknown cells {sorted(unknown)}; known: {[c.name for c in cells]}")
+        cells = [c for c in cells if c.name in args.cells]
+    seeds = tuple(args.seeds or (TUNE_SEEDS if args.tune else REPORT_SEEDS))
+    kw: dict = {"cache_dir": args.cache}
+    budgets = BUDGETS
+    if args.quick:
+        cells = [c for c in cells if c.name in ("base", "7-D")]
+        seeds = seeds[:1]
+        budgets = (20, 60)
+        kw.update(budgets=budgets, n_rollouts=2, horizon=200, batch=256)
+    name = "regimes_quick" if args.quick else ("regimes_tune" if args.tune else "regimes")
+    out = args.out or Path("docs/results") / f"{name}.md"
+    raw = args.json or Path("outputs/regimes") / f"{name}.json"
+    jobs = [(c, ROWS, seeds, kw) for c in cells]
+    t0 = time.time()
+    if args.jobs > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(args.jobs) as ex:
+            results = list(ex.map(_cell_job, jobs))
+    else:
+        results = [_cell_job(j) for j in jobs]
+    grid_seconds = time.time() - t0
+    checks = {}
+    if not args.no_checks:
+        t1 = time.time()
+        configs = {
+            "PACER (recovery)": CurationConfig.from_preset(NEW, phase=TIME_PHASE),
+            "PACER (paper)": CurationConfig.from_preset("paper", phase=TIME_PHASE),
+        }
+        checks = run_checks(configs, quick=args.quick)
+        checks["seconds"] = time.time() - t1
+    raw.parent.mkdir(parents=True, exist_ok=True)
+    raw.write_text(json.dumps({"cells": results, "checks": checks}, indent=1))
+    command = "python -m recipes.regimes " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
+    write_report(
+        [CellResult.from_json(r) for r in results],
+        checks,
+        out,
+        rows=ROWS,
+        budgets=budgets,
+        seeds=seeds,
+        command=command.strip(),
+        wall=time.time() - started,
+        grid_seconds=grid_seconds,
+        quick=args.quick,
+        notes=NOTES.read_text() if NOTES.exists() and not args.quick else "",
+    )
+    print(f"wrote {out} ({time.time() - started:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

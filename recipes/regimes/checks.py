@@ -1,0 +1,113 @@
+"""The acceptance checks that need no training: calibration on clean data, detection, real-like recordings.
+
+* clean synthetic data (no slips) in 2, 7, 14 and 26 dimensions: the fraction of frames with w >= 0.9,
+  on the project's generator (:func:`pacer_curate.synthetic.make_demos` with no segments) and on this
+  recipe's simulator;
+* detection AUROC of 1 - w against the planted segments on the project's 20- and 200-demo sets
+  (:func:`pacer_curate.synthetic.make_demos`, held-out seeds);
+* real-like clean recordings: 4 return-home 6-D arm demos and 100 26-D teleop demos with per-demo offsets
+  and pace: the fraction of frames with w < 0.5.
+
+Every check forces the phase (``time`` unless stated) so that it measures trust, not the phase estimator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from pacer_curate.config import CurationConfig
+from pacer_curate.metrics import detection_metrics
+from pacer_curate.pipeline import curate
+from pacer_curate.synthetic import make_demos as project_demos
+
+from .simulator import Regime, make_demos, return_home_demos, teleop_demos
+
+CHECK_SEEDS = (11, 12, 13)
+"""Seeds of the checks; none of them was used to choose the default."""
+
+
+def _weights(state, action, episode, config: CurationConfig, frame_index=None) -> np.ndarray:
+    return curate(state, action, episode, config, frame_index=frame_index).weight
+
+
+def clean_calibration(config: CurationConfig, seeds=CHECK_SEEDS, dims=(2, 7, 14, 26)) -> dict[str, dict]:
+    """Fraction of frames with w >= 0.9 (and < 0.5) on slip-free data, per generator and dimension."""
+    out: dict[str, dict] = {}
+    for dim in dims:
+        high, low = [], []
+        for s in seeds:
+            d = project_demos(n_demos=10, dim=dim, segments_per_demo=(0, 0), seed=s)
+            w = _weights(d.state, d.action, d.episode_index, config, d.frame_index)
+            high.append(np.mean(w >= 0.9))
+            low.append(np.mean(w < 0.5))
+        out[f"synthetic.make_demos {dim}-D"] = {"w>=0.9": float(np.mean(high)), "w<0.5": float(np.mean(low))}
+        high, low = [], []
+        for s in seeds:
+            d = make_demos(Regime(dim=dim, corrupted_fraction=0.0), s)
+            w = _weights(d.state, d.action, d.episode_index, config, d.frame_index)
+            high.append(np.mean(w >= 0.9))
+            low.append(np.mean(w < 0.5))
+        out[f"regime simulator {dim}-D"] = {"w>=0.9": float(np.mean(high)), "w<0.5": float(np.mean(low))}
+    return out
+
+
+def detection(config: CurationConfig, seeds=CHECK_SEEDS, sizes=(20, 200)) -> dict[str, dict]:
+    """AUROC / precision / recall of w against the planted segments of the project's generator."""
+    out: dict[str, dict] = {}
+    for n in sizes:
+        rows = []
+        for s in seeds if n <= 20 else seeds[:1]:
+            d = project_demos(n_demos=n, dim=2, seed=s)
+            w = _weights(d.state, d.action, d.episode_index, config, d.frame_index)
+            rows.append(detection_metrics(w, d.corrupted))
+        out[f"{n} demos"] = {
+            k: float(np.mean([r[k] for r in rows])) for k in ("auroc", "precision", "recall")
+        }
+    return out
+
+
+def real_like(config: CurationConfig, seeds=CHECK_SEEDS) -> dict[str, dict]:
+    """Fraction of frames with w < 0.5 on the clean real-like recordings (time phase)."""
+    out: dict[str, dict] = {}
+    for name, make in (
+        ("4 return-home demos, 6-D", lambda s: return_home_demos(4, 6, s)),
+        ("100 teleop demos, 26-D", lambda s: teleop_demos(100, 26, s)),
+    ):
+        low, high = [], []
+        for s in seeds if "4 " in name else seeds[:1]:
+            state, action, episode = make(s)
+            w = _weights(state, action, episode, config)
+            low.append(np.mean(w < 0.5))
+            high.append(np.mean(w >= 0.9))
+        out[name] = {"w<0.5": float(np.mean(low)), "w>=0.9": float(np.mean(high))}
+    return out
+
+
+def run_checks(configs: dict[str, CurationConfig], quick: bool = False) -> dict:
+    """All checks for each named config; ``quick`` uses one seed, fewer dimensions and no 200-demo set."""
+    seeds = CHECK_SEEDS[:1] if quick else CHECK_SEEDS
+    dims = (2, 14) if quick else (2, 7, 14, 26)
+    sizes = (20,) if quick else (20, 200)
+    out: dict = {}
+    for name, cfg in configs.items():
+        t0 = time.perf_counter()
+        out[name] = {
+            "clean": clean_calibration(cfg, seeds, dims),
+            "detection": detection(cfg, seeds, sizes),
+            "real_like": real_like(cfg, seeds) if not quick else real_like_quick(cfg),
+            "config": {k: v for k, v in dataclasses.asdict(cfg).items()},
+        }
+        out[name]["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def real_like_quick(config: CurationConfig) -> dict[str, dict]:
+    """The real-like check on the small recording only (for ``--quick``)."""
+    state, action, episode = return_home_demos(4, 6, CHECK_SEEDS[0])
+    w = _weights(state, action, episode, config)
+    return {
+        "4 return-home demos, 6-D": {"w<0.5": float(np.mean(w < 0.5)), "w>=0.9": float(np.mean(w >= 0.9))}
+    }

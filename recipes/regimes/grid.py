@@ -1,0 +1,328 @@
+"""The regime grid: cells (how demos are made), rows (how labels are curated), and one cell's run.
+
+A cell is one :class:`~recipes.regimes.simulator.Regime`; the grid varies one factor at a time around the
+base cell (the Franka wiping recipe's setting). A row turns a cell's demos into training labels and
+per-frame weights. For each cell, every (row, seed) model is trained in one batched run
+(:mod:`recipes.regimes.trainer`) and evaluated at both budgets from the same run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pacer_curate.config import CurationConfig
+from pacer_curate.metrics import detection_metrics
+from pacer_curate.pipeline import curate
+
+from .simulator import (
+    FPS,
+    Demos,
+    Regime,
+    corrective_gain,
+    dense_reference,
+    make_demos,
+    path_metrics,
+    reference,
+)
+from .trainer import Job, Policies, train
+
+BUDGETS = (250, 2000)
+WORKSPACE_MARGIN = 0.1
+"""Rollouts are confined to the path's bounding box plus this margin (m), like a robot at its workspace
+limits, so that a policy that runs away counts as a bounded failure instead of an overflow."""
+TIME_PHASE = {"method": "time"}
+"""Every curated row uses the normalised-time phase: the benchmark measures trust and repair, not the phase
+estimator (which another part of the engine chooses), and the learned phase would dominate its run time."""
+
+CELLS: tuple[Regime, ...] = (
+    Regime("base"),
+    Regime("slip 0.05 m/s", slip_magnitude=0.05),
+    Regime("slip 0.30 m/s", slip_magnitude=0.30),
+    Regime("slip 4 frames", slip_length=4),
+    Regime("slip 30 frames", slip_length=30),
+    Regime("fixed direction", slip_direction="fixed"),
+    Regime("outward", slip_direction="outward"),
+    Regime("1 slip/demo", slips_per_demo=1),
+    Regime("4 slips/demo", slips_per_demo=4),
+    Regime("gain 0.5/s", gain=0.5),
+    Regime("gain 4/s", gain=4.0),
+    Regime("4 demos", n_demos=4),
+    Regime("30 demos", n_demos=30),
+    Regime("no pace var.", pace=0.0),
+    Regime("pace 0.9", pace=0.9),
+    Regime("7-D", dim=7),
+    Regime("14-D", dim=14),
+    Regime("30% demos slip", corrupted_fraction=0.3),
+)
+SANITY_CELLS: tuple[Regime, ...] = (Regime("no slips", corrupted_fraction=0.0),)
+"""Cells outside the acceptance count: with no slips there is nothing to gain over BC (do no harm)."""
+
+TUNE_CELLS = (
+    "base",
+    "slip 0.05 m/s",
+    "slip 30 frames",
+    "fixed direction",
+    "gain 4/s",
+    "4 demos",
+    "pace 0.9",
+    "7-D",
+)
+"""Cells whose results (on TUNE_SEEDS) chose the default; the others are held out."""
+TUNE_SEEDS = (100, 101, 102)
+REPORT_SEEDS = (0, 1, 2)
+
+
+@dataclass(frozen=True)
+class Row:
+    """One method: ``kind`` says where labels and weights come from; ``config`` the curation options."""
+
+    name: str
+    kind: str  # bc | oracle | oracle_frames | curated | weights_only | repair_only
+    preset: str = "default"
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def config(self) -> CurationConfig:
+        values = dict(self.overrides)
+        values["phase"] = {**TIME_PHASE, **dict(values.get("phase", {}))}
+        return CurationConfig.from_preset(self.preset, **values)
+
+    def describe(self) -> str:
+        if self.kind == "bc":
+            return "raw actions, w = 1"
+        if self.kind == "oracle":
+            return "the operator's clean command on every frame, w = 1"
+        if self.kind == "oracle_frames":
+            return "raw actions, w = 0 on the planted slip frames and 1 elsewhere"
+        opts = ", ".join(f"{k}={v!r}" for k, v in self.overrides)
+        how = {"curated": "y* and w", "weights_only": "raw actions, w", "repair_only": "y*, w = 1"}[self.kind]
+        return (
+            f"{how} of `CurationConfig.from_preset({self.preset!r}{', ' if opts else ''}{opts})`, time phase"
+        )
+
+
+NEW = "recovery"
+"""The preset of the new consensus (pacer_curate/consensus.py; docs/method.md, "The default consensus")."""
+
+ROWS: tuple[Row, ...] = (
+    Row("BC", "bc"),
+    Row("Weighted-BC", "weights_only", NEW),
+    Row("PACER (paper)", "curated", "paper"),
+    Row("PACER (recovery)", "curated", NEW),
+    Row("recovery, phase anchor", "curated", NEW, (("anchor", "phase"),)),
+    Row(
+        "recovery, SC of the issue",
+        "curated",
+        NEW,
+        (("align", "bin"), ("gain_fit", "level"), ("gain_ridge", 0.1)),
+    ),
+    Row(
+        "recovery, no pooling",
+        "curated",
+        NEW,
+        (("z_window", 1), ("pace_window", 0), ("detrend_window", 0), ("z_deadzone", 0.0)),
+    ),
+    Row("recovery, repair only", "repair_only", NEW),
+    Row("Oracle (clean command)", "oracle"),
+    Row("Oracle (clean frames)", "oracle_frames"),
+)
+"""The rows of the benchmark. Weighted-BC uses the recovery preset's trust weights on the raw actions;
+"repair only" trains on its y* with unit weights (the policy's ``use_weights=false``)."""
+
+
+def _code_version() -> str:
+    root = Path(__file__).resolve().parents[2] / "pacer_curate"
+    h = hashlib.sha256()
+    for name in ("consensus.py", "trust.py", "repair.py", "pipeline.py", "ribbon.py", "phase.py", "stats.py"):
+        path = root / name
+        if path.exists():
+            h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def labels_for(
+    row: Row, demos: Demos, cache: dict, cache_dir: Path | None, key: str
+) -> dict[str, np.ndarray]:
+    """(label, weight) of one row on one dataset; curated rows share a curation per config."""
+    n = len(demos.action)
+    if row.kind == "bc":
+        return {"label": demos.action, "weight": np.ones(n)}
+    if row.kind == "oracle":
+        return {"label": demos.clean_action, "weight": np.ones(n)}
+    if row.kind == "oracle_frames":
+        return {"label": demos.action, "weight": (~demos.corrupted).astype(float)}
+    cfg = row.config()
+    ckey = json.dumps(cfg.to_dict(), sort_keys=True, default=str)
+    if ckey not in cache:
+        path = None
+        if cache_dir is not None:
+            digest = hashlib.sha256(f"{key}|{ckey}|{_code_version()}".encode()).hexdigest()[:20]
+            path = cache_dir / f"{digest}.npz"
+        if path is not None and path.exists():
+            with np.load(path) as f:
+                cache[ckey] = {k: f[k] for k in f.files}
+        else:
+            t0 = time.perf_counter()
+            res = curate(demos.state, demos.action, demos.episode_index, cfg, frame_index=demos.frame_index)
+            cache[ckey] = {
+                "target": res.target,
+                "weight": res.weight,
+                "seconds": np.array(time.perf_counter() - t0),
+            }
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                np.savez(path, **cache[ckey])
+    cur = cache[ckey]
+    if row.kind == "weights_only":
+        return {"label": demos.action, "weight": cur["weight"], "curated": cur["target"], "w": cur["weight"]}
+    if row.kind.startswith("curated_rw"):  # exploration: weight of repaired labels lifted toward 1
+        lift = float(row.kind[len("curated_rw") :])
+        w = cur["weight"] + (1 - cur["weight"]) * lift
+        return {"label": cur["target"], "weight": w, "curated": cur["target"], "w": cur["weight"]}
+    if row.kind == "repair_only":
+        return {"label": cur["target"], "weight": np.ones(n), "curated": cur["target"], "w": cur["weight"]}
+    return {"label": cur["target"], "weight": cur["weight"], "curated": cur["target"], "w": cur["weight"]}
+
+
+def label_quality(demos: Demos, label: np.ndarray, weight: np.ndarray) -> dict[str, float]:
+    """Detection of the slips by w, label error against the clean command, corrective-gain retention."""
+    bad = demos.corrupted
+    out: dict[str, float] = {}
+    if bad.any() and (~bad).any():
+        det = detection_metrics(weight, bad)
+        out.update(auroc=det["auroc"], precision=det["precision"], recall=det["recall"])
+    err = np.linalg.norm(label - demos.clean_action, axis=1)
+    out["label_err_clean"] = float(err[~bad].mean())
+    out["label_err_slip"] = float(err[bad].mean()) if bad.any() else float("nan")
+    out["w_clean_mean"] = float(weight[~bad].mean())
+    out["w_clean_low"] = float(np.mean(weight[~bad] < 0.5))
+    true_gain = corrective_gain(demos.clean_action, demos)
+    out["gain_retention"] = corrective_gain(label, demos) / true_gain
+    return out
+
+
+def rollout(policies: Policies, regime: Regime, seeds: list[int], n_rollouts: int, horizon: int) -> dict:
+    """Closed-loop rollouts of all K models: x_{t+1} = x_t + f(x_t) dt from the path start (+ noise)."""
+    k = len(seeds)
+    start = reference(np.zeros(1), regime.dim)[0]
+    noise = np.stack(
+        [np.random.default_rng([s, 7]).normal(0, 0.003, (n_rollouts, regime.dim)) for s in seeds]
+    )
+    x = torch.tensor(start[None, None] + noise, dtype=torch.float32)
+    _, ref = dense_reference(regime.dim)
+    lo = torch.tensor(ref.min(0) - WORKSPACE_MARGIN, dtype=torch.float32)
+    hi = torch.tensor(ref.max(0) + WORKSPACE_MARGIN, dtype=torch.float32)
+    traj = np.empty((k, n_rollouts, horizon, regime.dim))
+    with torch.no_grad():
+        for t in range(horizon):
+            traj[:, :, t] = x.numpy()
+            x = torch.clamp(x + policies.act(x) / FPS, lo, hi)  # the table's edges stop a runaway policy
+    m = path_metrics(traj, regime.dim)
+    dev, prog = m["dev"], m["progress"]
+    reached = prog >= 0.99
+    end = np.where(reached.any(-1), reached.argmax(-1) + 1, horizon)  # frames until the arc is swept
+    t_idx = np.arange(horizon)
+    valid = t_idx[None, None, :] < end[..., None]
+    rmse = np.sqrt((dev**2 * valid).sum(-1) / valid.sum(-1))
+    max_dev = np.where(valid, dev, 0.0).max(-1)
+    return {
+        "rmse": rmse.mean(1),
+        "max_dev": max_dev.mean(1),
+        "progress": prog[..., -1].mean(1),
+        "traj": traj,
+    }
+
+
+@dataclass
+class CellResult:
+    regime: Regime
+    seeds: tuple[int, ...]
+    rows: tuple[str, ...]
+    rmse: dict[int, np.ndarray] = field(default_factory=dict)  # budget -> (rows, seeds)
+    max_dev: dict[int, np.ndarray] = field(default_factory=dict)
+    progress: dict[int, np.ndarray] = field(default_factory=dict)
+    quality: dict[str, list[dict[str, float]]] = field(default_factory=dict)  # row -> per seed
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        return {
+            "regime": dataclasses.asdict(self.regime),
+            "seeds": list(self.seeds),
+            "rows": list(self.rows),
+            "rmse": {str(b): v.tolist() for b, v in self.rmse.items()},
+            "max_dev": {str(b): v.tolist() for b, v in self.max_dev.items()},
+            "progress": {str(b): v.tolist() for b, v in self.progress.items()},
+            "quality": self.quality,
+            "seconds": self.seconds,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> CellResult:
+        return cls(
+            regime=Regime(**d["regime"]),
+            seeds=tuple(d["seeds"]),
+            rows=tuple(d["rows"]),
+            rmse={int(b): np.asarray(v) for b, v in d["rmse"].items()},
+            max_dev={int(b): np.asarray(v) for b, v in d["max_dev"].items()},
+            progress={int(b): np.asarray(v) for b, v in d["progress"].items()},
+            quality=d["quality"],
+            seconds=d["seconds"],
+        )
+
+
+def run_cell(
+    regime: Regime,
+    rows: tuple[Row, ...],
+    seeds: tuple[int, ...],
+    *,
+    budgets: tuple[int, ...] = BUDGETS,
+    n_rollouts: int = 4,
+    horizon: int = 320,
+    batch: int = 512,
+    cache_dir: Path | None = None,
+) -> CellResult:
+    """Curate, train (one batched run for every row and seed) and roll out one cell."""
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    jobs: list[Job] = []
+    quality: dict[str, list[dict[str, float]]] = {r.name: [] for r in rows}
+    for seed in seeds:
+        demos = make_demos(regime, seed)
+        cache: dict = {}
+        key = json.dumps(dataclasses.asdict(regime), sort_keys=True) + f"|{seed}"
+        for i, row in enumerate(rows):
+            lab = labels_for(row, demos, cache, cache_dir, key)
+            jobs.append(Job(demos.state, lab["label"], lab["weight"], demos.action, seed * 1000 + i))
+            if "curated" in lab:
+                q = label_quality(demos, lab["label"], lab["weight"])
+                if row.kind != "curated":  # detection of the curation's own weights
+                    q.update(
+                        {
+                            k: v
+                            for k, v in label_quality(demos, lab["curated"], lab["w"]).items()
+                            if k in ("auroc", "precision", "recall", "w_clean_mean", "w_clean_low")
+                        }
+                    )
+                quality[row.name].append(q)
+            else:
+                quality[row.name].append(label_quality(demos, lab["label"], lab["weight"]))
+    policies = train(jobs, budgets, batch=batch)
+    res = CellResult(regime, tuple(seeds), tuple(r.name for r in rows), quality=quality)
+    order = [i * len(rows) + j for j in range(len(rows)) for i in range(len(seeds))]  # row-major (row, seed)
+    data_seeds = [seeds[i // len(rows)] for i in range(len(jobs))]  # the same starts for every row
+    for b in budgets:
+        m = rollout(policies[b], regime, data_seeds, n_rollouts, horizon)
+        shape = (len(rows), len(seeds))
+        res.rmse[b] = m["rmse"][order].reshape(shape)
+        res.max_dev[b] = m["max_dev"][order].reshape(shape)
+        res.progress[b] = m["progress"][order].reshape(shape)
+    res.seconds = time.perf_counter() - t0
+    return res

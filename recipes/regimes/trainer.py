@@ -1,0 +1,156 @@
+"""Many small policies trained at once: K independent 2x128 MLPs stacked into one batched network.
+
+Each model k has its own data (states, labels, per-frame weights), normalisation, initialisation seed and
+minibatch stream; the K models share nothing but the tensors they are stacked in. The loss and optimiser
+are those of the project's ``pacer`` LeRobot policy (paper Sec. 3.5, Appendix B): states and labels
+normalised with the dataset's state and *raw-action* mean/std, L = (1/B) sum_i w_i Huber(f(x_i) - y_i)
+(Huber averaged over action dimensions, delta 1 in normalised units), Adam 1e-3, gradient clipping to a
+global norm of 1 per model, ReLU MLP with two hidden layers of 128. Only the batch size differs (512
+frames sampled per step instead of the whole dataset), to keep the grid cheap.
+
+Adam's update is elementwise, so K models stacked in one parameter tensor train exactly as K separate
+Adams would; clipping is computed per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class Job:
+    """One model: its training data and seed."""
+
+    state: np.ndarray  # (N, d_x)
+    label: np.ndarray  # (N, d_a)
+    weight: np.ndarray  # (N,)
+    raw_action: np.ndarray  # (N, d_a): the normalisation statistics come from the executed actions
+    seed: int
+
+
+@dataclass
+class Policies:
+    """K trained MLPs at one budget, with their normalisation (numpy arrays, float32)."""
+
+    params: list[np.ndarray]  # W1 (K, dx, H), b1 (K, 1, H), W2, b2, W3 (K, H, da), b3 (K, 1, da)
+    x_mean: np.ndarray  # (K, 1, dx)
+    x_std: np.ndarray
+    a_mean: np.ndarray  # (K, 1, da)
+    a_std: np.ndarray
+
+    def act(self, x: torch.Tensor) -> torch.Tensor:
+        """Actions (K, R, da) for states (K, R, dx), in physical units."""
+        w1, b1, w2, b2, w3, b3 = (torch.from_numpy(p) for p in self.params)
+        xn = (x - torch.from_numpy(self.x_mean)) / torch.from_numpy(self.x_std)
+        h = torch.relu(torch.baddbmm(b1, xn, w1))
+        h = torch.relu(torch.baddbmm(b2, h, w2))
+        out = torch.baddbmm(b3, h, w3)
+        return out * torch.from_numpy(self.a_std) + torch.from_numpy(self.a_mean)
+
+
+def _init(
+    k: int, fan_in: int, fan_out: int, seeds: list[int], salt: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """torch.nn.Linear's default init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), seeded per model."""
+    bound = 1.0 / np.sqrt(fan_in)
+    ws, bs = [], []
+    for s in seeds:
+        g = np.random.default_rng([s, salt])
+        ws.append(g.uniform(-bound, bound, (fan_in, fan_out)))
+        bs.append(g.uniform(-bound, bound, (1, fan_out)))
+    return (
+        torch.tensor(np.stack(ws), dtype=torch.float32, requires_grad=True),
+        torch.tensor(np.stack(bs), dtype=torch.float32, requires_grad=True),
+    )
+
+
+def _adam_step(
+    params: list[torch.Tensor],
+    moments: list[tuple[torch.Tensor, torch.Tensor]],
+    coef: torch.Tensor,
+    step: int,
+    lr: float,
+    betas: tuple[float, float] = (0.9, 0.999),
+    eps: float = 1e-8,
+) -> None:
+    """torch.optim.Adam's update (default options) on gradients scaled by the per-model clip ``coef``."""
+    b1, b2 = betas
+    c1, c2 = 1 - b1**step, 1 - b2**step
+    for p, (m, v) in zip(params, moments, strict=True):
+        g = p.grad * coef.view(-1, *([1] * (p.dim() - 1)))
+        m.mul_(b1).add_(g, alpha=1 - b1)
+        v.mul_(b2).addcmul_(g, g, value=1 - b2)
+        p.addcdiv_(m, (v / c2).sqrt_().add_(eps), value=-lr / c1)
+
+
+def train(
+    jobs: list[Job],
+    budgets: tuple[int, ...] = (250, 2000),
+    *,
+    batch: int | None = 512,
+    hidden: int = 128,
+    lr: float = 1e-3,
+    clip: float = 1.0,
+    huber_delta: float = 1.0,
+) -> dict[int, Policies]:
+    """Train all ``jobs`` together; return the policies after each number of steps in ``budgets``.
+
+    ``batch`` frames are drawn uniformly (with replacement) from each model's own data per step; ``None``
+    uses every frame of every model each step (full batch). A budget of 0 returns the initial weights.
+    """
+    k = len(jobs)
+    dx, da = jobs[0].state.shape[1], jobs[0].label.shape[1]
+    n_max = max(len(j.state) for j in jobs)
+    sizes = torch.tensor([len(j.state) for j in jobs], dtype=torch.float32)
+
+    def pad(a: np.ndarray) -> np.ndarray:
+        out = np.zeros((n_max,) + a.shape[1:], dtype=np.float32)
+        out[: len(a)] = a
+        return out
+
+    x_mean = np.stack([j.state.mean(0, keepdims=True) for j in jobs]).astype(np.float32)
+    x_std = np.stack([j.state.std(0, keepdims=True) + 1e-8 for j in jobs]).astype(np.float32)
+    a_mean = np.stack([j.raw_action.mean(0, keepdims=True) for j in jobs]).astype(np.float32)
+    a_std = np.stack([j.raw_action.std(0, keepdims=True) + 1e-8 for j in jobs]).astype(np.float32)
+    xs = torch.from_numpy(np.stack([pad(j.state) for j in jobs]))
+    ys = torch.from_numpy(np.stack([pad(j.label) for j in jobs]))
+    ws = torch.from_numpy(np.stack([pad(j.weight) for j in jobs]))
+    xs = (xs - torch.from_numpy(x_mean)) / torch.from_numpy(x_std)
+    ys = (ys - torch.from_numpy(a_mean)) / torch.from_numpy(a_std)
+
+    seeds = [j.seed for j in jobs]
+    w1, b1 = _init(k, dx, hidden, seeds, 1)
+    w2, b2 = _init(k, hidden, hidden, seeds, 2)
+    w3, b3 = _init(k, hidden, da, seeds, 3)
+    params = [w1, b1, w2, b2, w3, b3]
+    moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p in params]
+    gen = torch.Generator().manual_seed(int(np.random.default_rng(seeds).integers(2**31)))
+    rows = torch.arange(k)[:, None]
+    out: dict[int, Policies] = {}
+    if 0 in budgets:
+        out[0] = Policies([p.detach().numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
+    full_w = ws * (torch.arange(n_max)[None, :] < sizes[:, None]) * (n_max / sizes[:, None])
+    for step in range(1, max(budgets) + 1):
+        if batch is None:
+            xb, yb, wb = xs, ys, full_w  # padding rows get weight 0; the mean is over each model's frames
+        else:
+            idx = (torch.rand(k, batch, generator=gen) * sizes[:, None]).long()
+            xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
+        h = torch.relu(torch.baddbmm(b1, xb, w1))
+        h = torch.relu(torch.baddbmm(b2, h, w2))
+        pred = torch.baddbmm(b3, h, w3)
+        huber = torch.nn.functional.huber_loss(pred, yb, reduction="none", delta=huber_delta).mean(-1)
+        loss = (wb * huber).mean(dim=1).sum()  # each model's own mean; the sum keeps gradients separate
+        for p in params:
+            p.grad = None
+        loss.backward()
+        with torch.no_grad():
+            sq = sum(p.grad.pow(2).flatten(1).sum(1) for p in params)
+            coef = torch.clamp(clip / (sq.sqrt() + 1e-6), max=1.0)
+            _adam_step(params, moments, coef, step, lr)
+        if step in budgets:
+            out[step] = Policies([p.detach().numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
+    return out

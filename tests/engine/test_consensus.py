@@ -1,0 +1,146 @@
+"""The consensus beyond the paper (pacer_curate.consensus): exactness against slow references, and the
+properties the default must have (clean data stays trusted, slips are down-weighted as whole segments)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pacer_curate.config import CurationConfig, PhaseConfig
+from pacer_curate.consensus import robust_gain, state_consensus, window_mean, window_median
+from pacer_curate.pipeline import curate
+from pacer_curate.ribbon import assign_bins
+from pacer_curate.stats import MAD_SCALE
+from pacer_curate.synthetic import make_demos
+from pacer_curate.trust import loo_statistics
+
+TIME = PhaseConfig(method="time")
+
+
+def _random_demos(rng: np.random.Generator, n_demos: int = 4, d_x: int = 3, d_a: int = 2, bins: int = 5):
+    lengths = rng.integers(6, 11, n_demos)
+    episode = np.repeat(np.arange(n_demos), lengths)
+    phase = np.concatenate([np.linspace(0, 1, n) for n in lengths])
+    state = rng.normal(size=(len(episode), d_x))
+    action = rng.normal(size=(len(episode), d_a))
+    return state, action, episode, assign_bins(phase, bins), bins
+
+
+def _slow_state_anchor(state, action, episode, bin_index, gain, eps):
+    """Per-frame loops: LOO medians of the other demos' frames in the bin, a_hat, r, centred z."""
+    n = len(episode)
+    anchor = np.zeros_like(action)
+    for i in range(n):
+        others = (bin_index == bin_index[i]) & (episode != episode[i])
+        alpha_a = np.median(action[others], axis=0)
+        alpha_s = np.median(state[others], axis=0)
+        anchor[i] = alpha_a + gain @ (state[i] - alpha_s)
+    residual = np.linalg.norm(action - anchor, axis=1)
+    z = np.zeros(n)
+    for i in range(n):
+        others = (bin_index == bin_index[i]) & (episode != episode[i])
+        med = np.median(residual[others])
+        mad = MAD_SCALE * np.median(np.abs(residual[others] - med))
+        z[i] = max(residual[i] - med, 0.0) / (mad + eps)
+    return anchor, residual, z
+
+
+def test_state_conditioned_anchor_equals_a_slow_per_frame_reference(rng: np.random.Generator) -> None:
+    state, action, episode, bin_index, bins = _random_demos(rng)
+    stats = loo_statistics(action, bin_index, episode, bins)
+    assert (stats.support > 0).all()
+    con = state_consensus(action, state, bin_index, episode, bins, stats, anchor="state", eps=1e-6)
+    anchor, residual, z = _slow_state_anchor(state, action, episode, bin_index, con.gain, 1e-6)
+    np.testing.assert_allclose(con.anchor, anchor, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(con.residual, residual, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(con.z, z, rtol=1e-9, atol=1e-9)
+
+
+def test_robust_gain_recovers_a_linear_map_despite_gross_outliers(rng: np.random.Generator) -> None:
+    true = np.array([[-2.0, 0.5, 0.0], [0.3, -1.5, 1.0]])
+    dx = rng.normal(size=(2000, 3)) * np.array([1.0, 0.1, 3.0])  # very different scales per dimension
+    da = dx @ true.T + 0.01 * rng.normal(size=(2000, 2))
+    bad = rng.random(2000) < 0.2
+    da[bad] += rng.normal(0, 5.0, size=(bad.sum(), 2))
+    np.testing.assert_allclose(robust_gain(dx, da, ridge=0.0), true, atol=0.02)
+    # the unit-weight least-squares fit is bent by the outliers: the IRLS is what makes it robust
+    ls = np.linalg.lstsq(dx, da, rcond=None)[0].T
+    assert np.abs(ls - true).max() > 0.05
+
+
+def test_ridge_shrinks_directions_the_demos_do_not_vary_in(rng: np.random.Generator) -> None:
+    dx = rng.normal(size=(500, 2)) * np.array([1.0, 1e-9])  # no variation along the second dimension
+    da = dx[:, :1] * -2.0 + 0.01 * rng.normal(size=(500, 1))
+    g = robust_gain(dx, da, ridge=0.1)
+    assert np.isfinite(g).all()
+    assert g[0, 0] == pytest.approx(-2.0 / 1.1, rel=0.05)  # ridge 0.1 of the mean eigenvalue
+
+
+def test_windowed_mean_and_median_match_per_frame_loops(rng: np.random.Generator) -> None:
+    episode = np.repeat([0, 1, 2], [7, 3, 12])
+    values = rng.normal(size=(len(episode), 2))
+    for window in (1, 3, 5):
+        mean, med = window_mean(values, episode, window), window_median(values, episode, window)
+        for t in range(len(episode)):
+            rows = [u for u in range(t - window // 2, t + window // 2 + 1) if 0 <= u < len(episode)]
+            rows = [u for u in rows if episode[u] == episode[t]]
+            np.testing.assert_allclose(mean[t], values[rows].mean(axis=0), atol=1e-12)
+            np.testing.assert_allclose(med[t], np.median(values[rows], axis=0), atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ properties of the default
+
+
+@pytest.mark.parametrize("dim", [2, 7, 14, 26])
+def test_recovery_preset_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed: int) -> None:
+    """Do no harm: without slips, >= 95% of frames keep w >= 0.9 (the paper's z: 30-75% below 0.5)."""
+    d = make_demos(n_demos=10, dim=dim, segments_per_demo=(0, 0), seed=seed)
+    res = curate(
+        d.state,
+        d.action,
+        d.episode_index,
+        CurationConfig.from_preset("recovery", phase=TIME),
+        frame_index=d.frame_index,
+    )
+    assert np.mean(res.weight >= 0.9) >= 0.95
+    change = np.linalg.norm(res.target - d.action, axis=1) / np.median(np.linalg.norm(d.action, axis=1))
+    assert np.median(change) < 1e-12 and np.mean(change > 0.05) < 0.05  # labels kept where trusted
+    paper = curate(d.state, d.action, d.episode_index, CurationConfig.from_preset("paper", phase=TIME))
+    assert np.mean(paper.weight >= 0.9) < 0.8  # the property is the new default's, not the paper's
+
+
+def test_recovery_preset_does_not_flag_real_like_recordings(seed: int) -> None:
+    """Return-home arm demos (few, 6-D) and many-demo 26-D teleop with per-demo offsets: <= 15% w < 0.5."""
+    from recipes.regimes.simulator import return_home_demos, teleop_demos
+
+    for state, action, episode in (return_home_demos(4, 6, seed), teleop_demos(30, 26, seed)):
+        w = curate(state, action, episode, CurationConfig.from_preset("recovery", phase=TIME)).weight
+        assert np.mean(w < 0.5) <= 0.15
+
+
+def _planted(seed: int, magnitude: float):
+    """Clean demos with one 10-frame biased segment and one isolated single-frame spike (actions only)."""
+    d = make_demos(n_demos=10, dim=3, segments_per_demo=(0, 0), seed=seed)
+    action = d.action.copy()
+    speed = np.median(np.linalg.norm(d.action, axis=1))
+    seg = np.flatnonzero(d.episode_index == 2)[80:90]
+    spike = np.flatnonzero(d.episode_index == 5)[100]
+    direction = np.array([1.0, -1.0, 0.5]) / 1.5
+    action[seg] += magnitude * speed * direction
+    action[spike] += 2.0 * magnitude * speed * direction
+    return d, action, seg, spike
+
+
+def test_temporal_pooling_downweights_a_slip_as_a_whole_and_ignores_an_isolated_frame(seed: int) -> None:
+    d, action, seg, spike = _planted(seed, magnitude=0.5)
+    pooled = curate(
+        d.state, action, d.episode_index, CurationConfig.from_preset("recovery", phase=TIME)
+    ).weight
+    assert np.all(pooled[seg] < 0.5)  # the whole segment, edges included
+    assert pooled[spike] >= 0.9  # a single odd frame is not a slip
+    per_frame = curate(
+        d.state, action, d.episode_index, CurationConfig.from_preset("recovery", phase=TIME, z_window=1)
+    ).weight
+    assert per_frame[spike] < 0.5  # without pooling the isolated frame is flagged
+    # and the weights along the segment do not swing from frame to frame
+    assert np.max(np.abs(np.diff(pooled[seg]))) < 0.5

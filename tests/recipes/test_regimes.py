@@ -1,0 +1,133 @@
+"""The regime benchmark: simulator ground truth, the batched trainer against torch, and the --quick run."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from recipes.regimes.simulator import Regime, corrective_gain, make_demos, path_metrics, reference
+from recipes.regimes.trainer import Job, train
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_simulator_plants_what_it_says_and_the_clean_command_is_the_operator_law() -> None:
+    regime = Regime(n_demos=6, slips_per_demo=2, slip_length=10, corrupted_fraction=0.5, gain=3.0)
+    d = make_demos(regime, seed=0)
+    bad_demos = np.unique(d.episode_index[d.corrupted])
+    assert len(bad_demos) == 3  # half of the demos slip
+    assert d.corrupted.sum() == 3 * 2 * 10
+    slip = d.action[d.corrupted] - d.clean_action[d.corrupted]
+    np.testing.assert_allclose(np.linalg.norm(slip, axis=1), regime.slip_magnitude)
+    np.testing.assert_array_equal(d.action[~d.corrupted], d.clean_action[~d.corrupted])
+    # the clean command is v_ref + gain (p_ref - x) + noise: its corrective gain is the operator's
+    assert corrective_gain(d.clean_action, d) == pytest.approx(-3.0, abs=0.1)
+    # the state integrates the executed command
+    same = d.episode_index[1:] == d.episode_index[:-1]
+    np.testing.assert_allclose((d.state[1:] - d.state[:-1])[same], d.action[:-1][same] / 20.0, atol=1e-12)
+
+
+def test_fixed_and_outward_slip_directions() -> None:
+    d = make_demos(Regime(n_demos=4, slip_direction="fixed"), seed=1)
+    bias = d.action[d.corrupted] - d.clean_action[d.corrupted]
+    assert np.allclose(bias, bias[0])
+    d = make_demos(Regime(n_demos=4, slip_direction="outward"), seed=1)
+    starts = np.flatnonzero(d.corrupted & ~np.r_[False, d.corrupted[:-1]])
+    bias = d.action[starts] - d.clean_action[starts]
+    radial = d.reference[starts] / np.linalg.norm(d.reference[starts], axis=1, keepdims=True)
+    assert np.all(np.sum(bias * radial, axis=1) > 0.99 * 0.15)
+
+
+def test_path_metrics_measure_distance_and_progress() -> None:
+    u = np.linspace(0, 1, 200)
+    on = reference(u, 2)
+    m = path_metrics(on[None], 2)
+    assert m["dev"].max() < 1e-3 and m["progress"][0, -1] > 0.99
+    off = on * 1.1  # 1.5 cm outside the 0.15 m circle
+    assert path_metrics(off[None], 2)["dev"][0, 50] == pytest.approx(0.015, abs=1e-3)
+
+
+def test_batched_training_equals_separate_torch_models() -> None:
+    """Two models in one batch == two torch.nn MLPs trained with torch.optim.Adam and clip_grad_norm_."""
+    rng = np.random.default_rng(0)
+    jobs = [
+        Job(
+            rng.normal(size=(40, 3)),
+            rng.normal(size=(40, 2)),
+            rng.uniform(size=40),
+            rng.normal(size=(40, 2)),
+            s,
+        )
+        for s in (5, 6)
+    ]
+    batched = train(jobs, (3,), batch=None)[3]
+    for k, job in enumerate(jobs):
+        net = torch.nn.Sequential(
+            torch.nn.Linear(3, 128),
+            torch.nn.ReLU(),
+            torch.nn.Linear(128, 128),
+            torch.nn.ReLU(),
+            torch.nn.Linear(128, 2),
+        )
+        start = train([job], (0,), batch=None)[0]  # the initial weights of this seed
+        with torch.no_grad():
+            for layer, (w, b) in zip(
+                net[::2], zip(start.params[::2], start.params[1::2], strict=True), strict=True
+            ):
+                layer.weight.copy_(torch.from_numpy(w[0].T))
+                layer.bias.copy_(torch.from_numpy(b[0, 0]))
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        x = torch.from_numpy(((job.state - start.x_mean[0]) / start.x_std[0]).astype(np.float32))
+        y = torch.from_numpy(((job.label - start.a_mean[0]) / start.a_std[0]).astype(np.float32))
+        w = torch.from_numpy(job.weight.astype(np.float32))
+        for _ in range(3):
+            loss = (w * torch.nn.functional.huber_loss(net(x), y, reduction="none").mean(-1)).mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            opt.step()
+        np.testing.assert_allclose(net[4].weight.detach().numpy().T, batched.params[4][k], atol=1e-5)
+        np.testing.assert_allclose(net[0].bias.detach().numpy(), batched.params[1][k, 0], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
+    out, raw = tmp_path / "regimes.md", tmp_path / "regimes.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "recipes.regimes",
+        "--quick",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+        "--json",
+        str(raw),
+        "--cache",
+        str(tmp_path / "cache"),
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    text = out.read_text()
+    for needle in (
+        "| BC |",
+        "PACER (paper)",
+        "PACER (recovery)",
+        "Machine:",
+        "Command:",
+        "AUROC",
+        "Held out",
+    ):
+        assert needle in text
+    assert out.with_suffix(".png").stat().st_size > 1000
+    cells = json.loads(raw.read_text())["cells"]
+    assert {c["regime"]["name"] for c in cells} == {"base", "7-D"}
+    rmse = np.asarray(cells[0]["rmse"]["60"])
+    assert np.isfinite(rmse).all() and (rmse > 0).all()
