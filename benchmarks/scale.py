@@ -299,13 +299,14 @@ def run_arrays(case: Case, quick: bool) -> dict:
             calls.append(1)
             return naive_loo_statistics(*args)
 
-        saved, pipeline.loo_statistics = pipeline.loo_statistics, naive
-        try:
-            ref = pipeline.curate(
-                data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"]
-            )
-        finally:
-            pipeline.loo_statistics = saved
+        ref = pipeline.curate(
+            data["state"],
+            data["action"],
+            data["episode"],
+            cfg,
+            frame_index=data["frame"],
+            loo_statistics=naive,
+        )
         out["naive"] = dict(
             timings=ref.timings,
             called=bool(calls),

@@ -325,7 +325,12 @@ def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.nd
 
 
 def loo_spread(
-    residual: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int, leave_one_out: bool = True
+    residual: np.ndarray,
+    bin_index: np.ndarray,
+    episode: np.ndarray,
+    bins: int,
+    leave_one_out: bool = True,
+    loo_fn: StatsFn = loo_statistics,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(median r^(-i)[b], MAD^(-i)[b]) of the *other* demos' residuals in the frame's bin (NaN: no support).
 
@@ -333,7 +338,7 @@ def loo_spread(
     1-D LOO median, and MAD^(-i) = 1.4826 median |r_j - median r^(-i)| over the others' frames, which is
     what :func:`pacer_curate.trust.loo_statistics` returns as ``median_residual`` for 1-D values.
     """
-    fn = loo_statistics if leave_one_out else _pooled
+    fn = loo_fn if leave_one_out else _pooled
     stats = fn(residual[:, None], bin_index, episode, bins)
     return stats.anchor[:, 0], MAD_SCALE * stats.median_residual
 
@@ -365,6 +370,7 @@ def state_consensus(
     leave_one_out: bool = True,
     eps: float = 1e-6,
     tukey_c: float = 4.685,
+    loo_fn: StatsFn = loo_statistics,
 ) -> Consensus:
     """Anchor, residual and centred z of every frame (frames sorted by (episode, frame)); not in the paper.
 
@@ -394,7 +400,7 @@ def state_consensus(
     gain = None
     if anchor == "state":
         if raw_s is None:
-            fn = loo_statistics if leave_one_out else _pooled
+            fn = loo_fn if leave_one_out else _pooled
             raw_s = fn(state, bin_index, episode, bins).anchor
         alpha_s = np.where(supported[:, None], np.nan_to_num(raw_s), state)
         dx, da = state - alpha_s, action - alpha_a
@@ -421,7 +427,7 @@ def state_consensus(
     usable = supported.copy()  # frames that may inform the demo's own slow baselines (pace, detrend)
     if baseline_exclude > 0 and (pace_window > 1 or detrend_window > 1):
         r0 = np.linalg.norm(error, axis=1)
-        med0, mad0 = loo_spread(r0, bin_index, episode, bins, leave_one_out)
+        med0, mad0 = loo_spread(r0, bin_index, episode, bins, leave_one_out, loo_fn)
         z0 = np.maximum(r0 - np.nan_to_num(med0), 0.0) / (np.nan_to_num(mad0) + eps)
         usable &= ~(z0 > baseline_exclude)  # a first-pass suspect does not set the demo's own baseline
     if pace_window > 1:  # the demo's own local pace: a ~ (1 + rho_t) alpha_a + G dx, rho_t slowly varying
@@ -439,7 +445,7 @@ def state_consensus(
     if pool == "residual" and z_window > 1:
         error = window_mean(error, episode, z_window)
     residual = np.linalg.norm(error, axis=1)
-    med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out)
+    med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out, loo_fn)
     ok = supported & np.isfinite(med)
     z = np.where(ok, np.maximum(residual - np.nan_to_num(med), 0.0) / (np.nan_to_num(mad) + eps), 0.0)
     if pool == "median" and z_window > 1:
@@ -475,12 +481,15 @@ def curate_consensus(
     episode: np.ndarray,
     stats: LooStats,
     cfg,
+    loo_fn: StatsFn = loo_statistics,
 ) -> Consensus:
     """The trust stage of the pipeline for the options of this module (frames sorted by (episode, frame)).
 
     ``stats`` are the pipeline's LOO (or pooled) statistics of ``work`` (the actions, pace-normalised with
-    ``residual='pace'``). Returns the consensus with ``weight`` = max(Tukey_c(z), w_min) (1 where no other
-    demo reaches the bin); its ``anchor`` is what the repair of Sec. 3.5 pulls a label toward.
+    ``residual='pace'``); ``loo_fn`` is the pipeline's exact LOO kernel (the same one, e.g. the Ray
+    engine's, serves the states and the residual spreads). Returns the consensus with ``weight`` =
+    max(Tukey_c(max(z - z_deadzone, 0)), w_min) (1 where no other demo reaches the bin); its ``anchor`` is
+    what the repair of Sec. 3.5 pulls a label toward.
     """
     con = state_consensus(
         work,
@@ -504,6 +513,7 @@ def curate_consensus(
         leave_one_out=cfg.leave_one_out,
         eps=cfg.eps,
         tukey_c=cfg.tukey_c,
+        loo_fn=loo_fn,
     )
     con.weight = consensus_weight(
         np.maximum(con.z - cfg.z_deadzone, 0.0), con.support, cfg.tukey_c, cfg.w_min

@@ -115,7 +115,7 @@ def _curate_group(
     weight = np.where(supported, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
     loo_anchor, support = stats.anchor, stats.support
     if uses_consensus(cfg):  # (not in the paper) state-conditioned anchor, temporal pooling: consensus.py
-        con = curate_consensus(work, state, bin_index, episode, stats, cfg)
+        con = curate_consensus(work, state, bin_index, episode, stats, cfg, loo_fn)
         assert con.weight is not None  # curate_consensus always computes the trust
         loo_anchor, support, residual, z, weight = con.anchor, con.support, con.residual, con.z, con.weight
         supported = support > 0
