@@ -68,7 +68,7 @@ def config_from(args: argparse.Namespace) -> RunConfig:
     if args.smoke:
         cfg.demos = DemoConfig(n_demos=3, perturb_rate=1.0, seed=args.demo_seed)
         cfg.seeds, cfg.ablation_seeds, cfg.epochs, cfg.n_rollouts, cfg.episode_length = (0,), (), 1, 1, 40
-        cfg.methods = tuple(m for m in METHODS if m.name in ("BC", "PACER (paper)", "PACER (default)"))
+        cfg.methods = tuple(m for m in METHODS if m.name in ("BC", "PACER (paper)", "PACER (recovery)"))
         cfg.ablations = ()
     if args.methods:
         known = {m.name: m for m in METHODS + ABLATIONS}

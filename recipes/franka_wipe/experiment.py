@@ -45,7 +45,7 @@ METHODS = (
     Method("BC-RNN", "pacer_bcrnn"),
     Method("ILEED", "pacer_ileed"),
     Method("PACER (paper)", "pacer", "paper"),
-    Method("PACER (default)", "pacer", "default"),
+    Method("PACER (recovery)", "pacer", "recovery"),
 )
 ABLATIONS = (  # ablations of the paper's method (on top of --preset paper)
     Method("PACER, phase = time", "pacer", "time"),
@@ -64,12 +64,15 @@ ABLATIONS = (  # ablations of the paper's method (on top of --preset paper)
 CURATIONS = {
     "default": (),
     "paper": ("--preset", "paper"),
+    "recovery": ("--preset", "recovery"),
     "time": ("--preset", "paper", "--phase-method", "time"),
     "centred": ("--preset", "paper", "--z-score", "centred"),
     "no_loo": ("--preset", "paper", "--no-leave-one-out"),
 }
 """pacer-curate options of each curation (all on the same raw demonstrations): ``paper`` is the paper's
-math (``--preset paper``), ``default`` the engine's defaults (docs/method.md, "The default consensus")."""
+math (``--preset paper``), ``recovery`` the state-conditioned, temporally pooled consensus proposed as the
+new default (``--preset recovery``; docs/method.md), ``default`` the engine's dataclass defaults (the
+baselines read their raw actions from it)."""
 
 MLP_BATCH = 8192  # Table 3, shared by BC / PACER / Weighted-BC / ILEED
 RNN_BATCH, RNN_SEQ, RNN_STRIDE = 64, 32, 16  # Table 3, BC-RNN

@@ -45,7 +45,7 @@ def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     text = doc.read_text()
-    for row in ("| BC |", "| PACER |", "AUROC", "lerobot-train", "Machine:"):
+    for row in ("| BC |", "| PACER (paper) |", "AUROC", "lerobot-train", "Machine:"):
         assert row in text
     assert (doc.parent / "franka_wipe_demos.png").stat().st_size > 1000
     assert (doc.parent / "franka_wipe_rollouts.png").stat().st_size > 1000
