@@ -60,6 +60,11 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--cache", type=Path, default=Path("outputs/regimes/cache"), help="curated-label cache")
     p.add_argument("--no-checks", action="store_true", help="skip the acceptance checks")
+    p.add_argument(
+        "--render-only",
+        action="store_true",
+        help="rewrite the report from the raw JSON of an earlier run (its command, wall time and seeds)",
+    )
     return p.parse_args(argv)
 
 
@@ -90,6 +95,24 @@ def main(argv: list[str] | None = None) -> int:
     name = "regimes_quick" if args.quick else ("regimes_tune" if args.tune else "regimes")
     out = args.out or Path("docs/results") / f"{name}.md"
     raw = args.json or Path("outputs/regimes") / f"{name}.json"
+    if args.render_only:
+        saved = json.loads(raw.read_text())
+        meta = saved["meta"]
+        write_report(
+            [CellResult.from_json(r) for r in saved["cells"]],
+            saved["checks"],
+            out,
+            rows=ROWS,
+            budgets=tuple(meta["budgets"]),
+            seeds=tuple(meta["seeds"]),
+            command=meta["command"],
+            wall=meta["wall"],
+            grid_seconds=meta["grid_seconds"],
+            quick=meta["quick"],
+            notes=NOTES.read_text() if NOTES.exists() and not meta["quick"] else "",
+        )
+        print(f"wrote {out} from {raw}")
+        return 0
     jobs = [(c, ROWS, seeds, kw) for c in cells]
     t0 = time.time()
     if args.jobs > 1 and len(jobs) > 1:
@@ -107,11 +130,19 @@ def main(argv: list[str] | None = None) -> int:
         }
         checks = run_checks(configs, quick=args.quick)
         checks["seconds"] = time.time() - t1
-    raw.parent.mkdir(parents=True, exist_ok=True)
-    raw.write_text(json.dumps({"cells": results, "checks": checks}, indent=1))
     command = "python -m recipes.regimes " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
     )
+    meta = {
+        "command": command.strip(),
+        "wall": time.time() - started,
+        "grid_seconds": grid_seconds,
+        "seeds": list(seeds),
+        "budgets": list(budgets),
+        "quick": args.quick,
+    }
+    raw.parent.mkdir(parents=True, exist_ok=True)
+    raw.write_text(json.dumps({"cells": results, "checks": checks, "meta": meta}, indent=1))
     write_report(
         [CellResult.from_json(r) for r in results],
         checks,
@@ -119,8 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         rows=ROWS,
         budgets=budgets,
         seeds=seeds,
-        command=command.strip(),
-        wall=time.time() - started,
+        command=meta["command"],
+        wall=meta["wall"],
         grid_seconds=grid_seconds,
         quick=args.quick,
         notes=NOTES.read_text() if NOTES.exists() and not args.quick else "",

@@ -124,6 +124,7 @@ ROWS: tuple[Row, ...] = (
         NEW,
         (("align", "bin"), ("gain_fit", "level"), ("gain_ridge", 0.1)),
     ),
+    Row("recovery, no dead zone", "curated", NEW, (("z_deadzone", 0.0),)),
     Row(
         "recovery, no pooling",
         "curated",
@@ -298,9 +299,9 @@ def run_cell(
         demos = make_demos(regime, seed)
         cache: dict = {}
         key = json.dumps(dataclasses.asdict(regime), sort_keys=True) + f"|{seed}"
-        for i, row in enumerate(rows):
+        for row in rows:
             lab = labels_for(row, demos, cache, cache_dir, key)
-            jobs.append(Job(demos.state, lab["label"], lab["weight"], demos.action, seed * 1000 + i))
+            jobs.append(Job(demos.state, lab["label"], lab["weight"], demos.action, seed))
             if "curated" in lab:
                 q = label_quality(demos, lab["label"], lab["weight"])
                 if row.kind != "curated":  # detection of the curation's own weights

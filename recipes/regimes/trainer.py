@@ -9,7 +9,9 @@ global norm of 1 per model, ReLU MLP with two hidden layers of 128. Only the bat
 frames sampled per step instead of the whole dataset), to keep the grid cheap.
 
 Adam's update is elementwise, so K models stacked in one parameter tensor train exactly as K separate
-Adams would; clipping is computed per model.
+Adams would; clipping is computed per model. Models that share a seed (the rows of one dataset) start from
+the same initial weights and draw the same minibatch positions, so the comparison between rows is paired
+(common random numbers) and not blurred by initialisation luck.
 """
 
 from __future__ import annotations
@@ -122,6 +124,7 @@ def train(
     ys = (ys - torch.from_numpy(a_mean)) / torch.from_numpy(a_std)
 
     seeds = [j.seed for j in jobs]
+    groups = torch.from_numpy(np.unique(seeds, return_inverse=True)[1].astype(np.int64))
     w1, b1 = _init(k, dx, hidden, seeds, 1)
     w2, b2 = _init(k, hidden, hidden, seeds, 2)
     w3, b3 = _init(k, hidden, da, seeds, 3)
@@ -137,7 +140,9 @@ def train(
         if batch is None:
             xb, yb, wb = xs, ys, full_w  # padding rows get weight 0; the mean is over each model's frames
         else:
-            idx = (torch.rand(k, batch, generator=gen) * sizes[:, None]).long()
+            # models with the same seed share their minibatch draws (common random numbers)
+            u = torch.rand(int(groups.max()) + 1, batch, generator=gen)[groups]
+            idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
         h = torch.relu(torch.baddbmm(b1, xb, w1))
         h = torch.relu(torch.baddbmm(b2, h, w2))
