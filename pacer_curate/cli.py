@@ -29,10 +29,15 @@ from pacer_curate.schema import ACTION, LOW_TRUST, STATE
 
 HELP = """Curate the LeRobot dataset IN_REPO into a new LeRobot v3.0 dataset OUT_REPO with PACER.
 
-PACER (progress-aligned curation) learns a state-only task phase tau (Sec. 3.2), bins all frames by phase
-into B bins and builds a robust per-bin consensus "ribbon" (medians, MAD; Sec. 3.3), scores each frame's
-action against the consensus of the *other* demonstrations (leave-one-out residual, robust z, Tukey
-biweight trust w; Sec. 3.4) and repairs its label toward the consensus (pseudo-label y*; Sec. 3.5).
+PACER (progress-aligned curation) learns a task phase tau (Sec. 3.2), bins all frames by phase into B
+bins and builds a robust per-bin consensus "ribbon" (medians, MAD; Sec. 3.3), scores each frame's action
+against the consensus of the *other* demonstrations (leave-one-out residual, robust z, Tukey biweight
+trust w; Sec. 3.4) and repairs its label toward the consensus (pseudo-label y*; Sec. 3.5).
+
+The defaults go beyond the paper where our benchmark showed its math hurting the policy: the consensus
+is conditioned on the state (an operator's correction of its own drift is kept, not flagged), the
+evidence is pooled over neighbouring frames and calibrated (clean demos keep w ~ 1). --preset paper
+runs the paper's math exactly. See docs/method.md and docs/results/regimes.md.
 
 OUT has every original column, episode, task and video plus pacer.phase (tau), pacer.weight (w) and
 pacer.action (y*), declared in meta/info.json with stats in meta/stats.json; the ribbon tokens go to
@@ -47,7 +52,7 @@ diagnostics in Rerun; `pacer-curate report OUT` writes a static report. Run each
 """
 
 PANELS = {
-    "engine": "PACER hyperparameters (paper Table 3 defaults)",
+    "engine": "PACER hyperparameters (--preset paper gives the paper's Table 3 values)",
     "phase": "Phase scorer g_psi (Sec. 3.2)",
 }
 IO_PANEL = "Input / output"
@@ -273,7 +278,7 @@ def demo_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the run record as JSON on stdout.")] = False,
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
     compare: Annotated[
-        bool, typer.Option(help="Also curate with the centred z-score (not in the paper) and print both.")
+        bool, typer.Option(help="Also curate with --preset paper (the paper's math) and print both.")
     ] = True,
 ) -> None:
     from pacer_curate.curation import curate_dataset
@@ -287,10 +292,10 @@ def demo_command(
             return
         if not quiet:
             console.print(*report.rich_tables())
-        centred = None
+        paper = None
         if compare:
-            config = CurationConfig(seed=seed, z_score="centred")
-            centred = curate_dataset(out / "raw", out / "curated-centred", config).detection
+            config = CurationConfig.from_preset("paper", seed=seed)
+            paper = curate_dataset(out / "raw", out / "curated-paper", config).detection
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         raise typer.Exit(code=130) from None
@@ -303,10 +308,10 @@ def demo_command(
         f"recall {d['recall']:.3f}, AUROC {d['auroc']:.3f} ({report.summary['frames']} frames, "
         f"{d['corrupted_fraction']:.1%} corrupted, {d['flagged_fraction']:.1%} flagged)"
     )
-    if centred is not None:
+    if paper is not None:
         typer.echo(
-            f"same data with --z-score centred: precision {centred['precision']:.3f}, recall "
-            f"{centred['recall']:.3f}, AUROC {centred['auroc']:.3f} ({centred['flagged_fraction']:.1%} "
+            f"same data with --preset paper: precision {paper['precision']:.3f}, recall "
+            f"{paper['recall']:.3f}, AUROC {paper['auroc']:.3f} ({paper['flagged_fraction']:.1%} "
             "flagged); see docs/method.md"
         )
 

@@ -6,6 +6,9 @@ their ``--help`` text and the options table of ``docs/cli.md`` are generated fro
 (:func:`iter_params`), and :func:`validate` checks every value against them, so nothing can drift.
 Choices the paper leaves open are marked "(not in the paper)".
 
+The defaults are not all the paper's: where the regime benchmark (docs/results/regimes.md) showed the paper's
+consensus hurting the policy, the default goes beyond it (the fields tagged "(not in the paper)", and the
+paper's own constants lambda_debias, rho_0, eta_0 that the state-conditioned anchor makes unnecessary).
 Named presets (:data:`PRESETS`) are sets of field values on top of the defaults: ``paper`` is the paper's
 math exactly (Sec. 3.2-3.5, Table 3).
 """
@@ -186,7 +189,7 @@ class CurationConfig:
         1e-6, "epsilon in z = r / (MAD + eps) and y / (||y|| + eps).", interval=Interval(0, 1, "right")
     )
     z_score: ZScore = param(
-        "paper",
+        "centred",
         "paper: z = r / MAD (Sec. 3.4); centred (not in the paper): z = max(r - median r, 0) / MAD, keeping "
         "inliers near z = 0 whatever the action dimension.",
     )
@@ -196,19 +199,19 @@ class CurationConfig:
         "per unit of phase, so that a demo that is merely faster than the others is not flagged.",
     )
     lambda_debias: float = param(
-        0.5,
+        1.0,
         "lambda_debias in gamma = 1 - lambda_debias (1 - w): pull toward the LOO anchor alpha_a^(-i)[b] "
         "(Sec. 3.5 step 1).",
         interval=Interval(0, 1),
     )
     rho_0: float = param(
-        0.5,
+        0.0,
         "rho_0: maximum sideways attenuation rho = rho_0 (1 - w) off the ribbon tangent (Sec. 3.5 step 3; "
         "not in Table 3).",
         interval=Interval(0, 1),
     )
     eta_0: float = param(
-        0.5,
+        0.0,
         "eta_0: maximum blend eta = eta_0 (1 - w) of the speed toward beta_a[b] (Sec. 3.5 step 4).",
         interval=Interval(0, 1),
     )
@@ -230,14 +233,14 @@ class CurationConfig:
         cli="no-support-bins",
     )
     anchor: Anchor = param(
-        "phase",
+        "state",
         "phase: the anchor is the LOO median action alpha_a^(-i)[b] of the phase bin (Sec. 3.4); state "
         "(not in the paper): alpha_a^(-i)[b] + G (x - alpha_s^(-i)[b]), conditioned on the state by one "
         "robust linear map G (Tukey IRLS, ridge), so an operator's correction of its own drift is not taken "
         "for a slip.",
     )
     align: Align = param(
-        "bin",
+        "nearest",
         "(not in the paper) With --anchor state: bin: alpha_a^(-i), alpha_s^(-i) are medians of the other "
         "demos' frames in the bin; nearest: of each other demo's frame nearest in state within "
         "--align-window bins (aligns demos that are ahead or behind in time).",
@@ -247,19 +250,25 @@ class CurationConfig:
         "(not in the paper) Bins either side searched by --align nearest.",
         interval=Interval(0, 100_000),
     )
+    align_max_demos: int = param(
+        32,
+        "(not in the paper) --align nearest: at most this many other demos vote for a frame (a subset per "
+        "bin drawn from --seed where more reach it), so time and memory stay linear in the frames.",
+        interval=Interval(1, 1_000_000),
+    )
     gain_scope: GainScope = param(
         "global",
         "(not in the paper) With --anchor state: one map G for the task (global) or one per bin "
         "shrunk toward it (per_bin, strength --gain-prior).",
     )
     gain_ridge: float = param(
-        0.1,
+        0.01,
         "(not in the paper) Ridge of G, relative to the mean eigenvalue of the (robustly scaled) state "
         "deviations' Gram matrix; it shrinks directions the demos barely vary in toward G = 0.",
         interval=Interval(0, 1e6),
     )
     gain_fit: GainFit = param(
-        "level",
+        "difference",
         "(not in the paper) Fit G on the deviations themselves (level: da ~ G dx) or on their first "
         "differences within each demo (difference: a constant slip bias and a slow pace cancel, so slip "
         "frames do not bend G).",
@@ -271,21 +280,21 @@ class CurationConfig:
         interval=Interval(0, 1e6),
     )
     detrend_window: int = param(
-        0,
+        41,
         "(not in the paper) Subtract from each residual vector its running median over this many frames of "
         "the demo (0 = off): slow, demo-wide departures (pace, posture) are not slips; a slip shorter than "
         "half the window keeps its evidence.",
         interval=Interval(0, 100_000),
     )
     z_deadzone: float = param(
-        0.0,
+        2.0,
         "(not in the paper) w = Tukey_c(max(z - z0, 0)) with z0 = this: frames within z0 robust SDs above "
         "the others' median residual keep w = 1, so ordinary variation is not penalised (0 = the paper's "
         "Tukey).",
         interval=Interval(0, 1000),
     )
     pace_window: int = param(
-        0,
+        41,
         "(not in the paper) Model each demo's own local pace before judging it: the anchor becomes "
         "(1 + rho_t) alpha + G dx with rho_t the running median, over this many frames of the demo, of the "
         "residual's projection on alpha (0 = off). A demo that is merely faster is not flagged.",
@@ -299,7 +308,7 @@ class CurationConfig:
         interval=Interval(0, 1000),
     )
     z_window: int = param(
-        1,
+        5,
         "(not in the paper) Pool the evidence over this many neighbouring frames of the demo (1 = per frame, "
         "as in the paper); see --z-pool.",
         interval=Interval(1, 100_000),
@@ -349,20 +358,7 @@ class CurationConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
-    "recovery": {
-        "z_score": "centred",
-        "lambda_debias": 1.0,
-        "rho_0": 0.0,
-        "eta_0": 0.0,
-        "anchor": "state",
-        "align": "nearest",
-        "gain_ridge": 0.01,
-        "gain_fit": "difference",
-        "detrend_window": 41,
-        "z_deadzone": 2.0,
-        "pace_window": 41,
-        "z_window": 5,
-    },
+    "recovery": {},  # the default's name while it was under evaluation (recipes and docs/results use it)
     "paper": {
         "z_score": "paper",
         "lambda_debias": 0.5,
@@ -388,10 +384,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "phase": {"method": "learned", "normalise": "global"},
     },
 }
-"""Named sets of field values applied on top of the dataclass defaults (``--preset``). ``recovery`` (not in
-the paper) is the state-conditioned, temporally pooled consensus of pacer_curate/consensus.py, still under
-evaluation (docs/method.md); ``paper`` is the
-paper's math (Sec. 3.2-3.5 with Table 3's constants); ``default`` is what the dataclass defaults say."""
+"""Named sets of field values applied on top of the dataclass defaults (``--preset``). ``default`` is what
+the dataclass defaults say: the state-conditioned, temporally pooled, calibrated consensus of
+pacer_curate/consensus.py (not in the paper; chosen on the regime benchmark, docs/results/regimes.md);
+``recovery`` is its earlier name and stays an alias; ``paper`` is the paper's math exactly (Sec. 3.2-3.5
+with Table 3's constants)."""
 
 
 def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
@@ -493,11 +490,15 @@ def validate(config: Any, prefix: str = "") -> None:
 
 def options_markdown() -> str:
     """The hyperparameter table of docs/cli.md, generated from the declarations (``make docs``)."""
-    rows = ["| option | field = default | meaning |", "|---|---|---|"]
+    rows = ["| option | field = default | `--preset paper` | meaning |", "|---|---|---|---|"]
     for spec in iter_params():
+        paper: Any = PRESETS["paper"]
+        for key in spec.path.split("."):
+            paper = paper.get(key, spec.default) if isinstance(paper, dict) else spec.default
+        paper_cell = "same" if paper == spec.default else f"`{paper!r}`"
         option = f"{spec.option}/--no-{spec.option[2:]}" if spec.type is bool else spec.option
         if spec.choices:
             option += " " + "\\|".join(spec.choices)
         meaning = spec.describe().replace("|", "\\|")
-        rows.append(f"| `{option}` | `{spec.path}` = `{spec.default!r}` | {meaning} |")
+        rows.append(f"| `{option}` | `{spec.path}` = `{spec.default!r}` | {paper_cell} | {meaning} |")
     return "\n".join(rows) + "\n"

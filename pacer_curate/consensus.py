@@ -158,6 +158,9 @@ def aligned_statistics(
     bins: int,
     window: int,
     leave_one_out: bool = True,
+    max_demos: int = 32,
+    seed: int = 0,
+    block: int = 1 << 22,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame LOO medians of the other demos' frames *nearest in state* (``align='nearest'``).
 
@@ -166,13 +169,20 @@ def aligned_statistics(
     b + window; then alpha_a^(-i)(t) = median_j a_{j,u*(j)} and alpha_s^(-i)(t) = median_j x_{j,u*(j)}
     (coordinate-wise). This aligns the demos along the path inside the phase window, so a demo that is
     merely ahead or behind in time (pace) is compared with the others at the same place, not at the same
-    phase (not in the paper). Loops run over bins; each bin is one (queries x demos x candidates) block.
+    phase (not in the paper).
 
-    With ``leave_one_out=False`` (the ablation) the frame's own demo votes too (its nearest point is the
-    frame itself).
+    Cost: every query is compared with every candidate frame of the window. Where more than
+    ``max_demos + 1`` demos reach a bin's window, a subset of ``max_demos + 1`` of them, drawn once per bin
+    from ``seed``, votes (a frame of a chosen demo is judged by the other ``max_demos``); the median of 32
+    votes is as robust as that of 200, and time and memory stay linear in the number of frames. Queries go
+    in chunks of at most ``block`` (query, candidate) pairs, so memory is bounded whatever the size.
+
+    With ``leave_one_out=False`` (the ablation) the frame's own demo votes too, where it is in the voting
+    subset (its nearest point is the frame itself).
 
     Returns:
-        alpha_a (N, d_a), alpha_s (N, d_x), support (N,) (number of other demos; 0 where none: NaN rows).
+        alpha_a (N, d_a), alpha_s (N, d_x), support (N,) (number of other demos voting; 0 where none: NaN
+        rows).
     """
     n, d_a = action.shape
     alpha_a = np.full((n, d_a), np.nan)
@@ -185,9 +195,14 @@ def aligned_statistics(
     for b in np.flatnonzero(count):
         queries = order[bounds[b] : bounds[b + 1]]
         cand = order[bounds[max(b - window, 0)] : bounds[min(b + window, bins - 1) + 1]]
-        demos, owner = np.unique(episode[cand], return_inverse=True)
+        demos = np.unique(episode[cand])
         if demos.size < 2:
             continue
+        if demos.size > max_demos + 1:
+            rng = np.random.default_rng([seed, int(b)])
+            demos = np.sort(rng.choice(demos, max_demos + 1, replace=False))
+            cand = cand[np.isin(episode[cand], demos)]
+        owner = np.searchsorted(demos, episode[cand])
         # padded (demos x candidates) table of frame indices
         per = np.bincount(owner, minlength=demos.size)
         sort = np.argsort(owner, kind="stable")
@@ -196,24 +211,26 @@ def aligned_statistics(
         table[owner[sort], slot] = cand[sort]
         valid = table >= 0
         cand_x = scaled[np.maximum(table, 0)].reshape(-1, scaled.shape[1])  # (demos * slots, d_x)
-        query_x = scaled[queries]
-        # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product for the whole block
-        dist = (
-            np.sum(query_x**2, axis=1)[:, None]
-            + np.sum(cand_x**2, axis=1)[None, :]
-            - 2.0 * query_x @ cand_x.T
-        ).reshape(len(queries), demos.size, -1)
-        dist = np.where(valid[None], dist, np.inf)
-        nearest = table[np.arange(demos.size)[None, :], np.argmin(dist, axis=2)]  # (q, demos)
-        keep = demos[None, :] != episode[queries][:, None]
-        support[queries] = keep.sum(axis=1)
-        if not leave_one_out:
-            keep = np.ones_like(keep)
-        ok = support[queries] > 0
-        q = queries[ok]
-        near_s, near_a = _project_on_path(scaled[q], nearest[ok], state, action, scaled, episode)
-        alpha_a[q] = _masked_median(near_a, keep[ok])
-        alpha_s[q] = _masked_median(near_s, keep[ok])
+        cand_sq = np.sum(cand_x**2, axis=1)
+        chunk = max(1, block // max(cand_x.shape[0], demos.size * max(scaled.shape[1], d_a)))
+        for lo in range(0, len(queries), chunk):
+            qs = queries[lo : lo + chunk]
+            query_x = scaled[qs]
+            # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product per chunk
+            dist = np.sum(query_x**2, axis=1)[:, None] + cand_sq[None, :] - 2.0 * query_x @ cand_x.T
+            dist = dist.reshape(len(qs), demos.size, -1)
+            dist = np.where(valid[None], dist, np.inf)
+            nearest = table[np.arange(demos.size)[None, :], np.argmin(dist, axis=2)]  # (q, demos)
+            del dist
+            keep = demos[None, :] != episode[qs][:, None]
+            support[qs] = keep.sum(axis=1)
+            if not leave_one_out:
+                keep = np.ones_like(keep)
+            ok = support[qs] > 0
+            q = qs[ok]
+            near_s, near_a = _project_on_path(scaled[q], nearest[ok], state, action, scaled, episode)
+            alpha_a[q] = _masked_median(near_a, keep[ok])
+            alpha_s[q] = _masked_median(near_s, keep[ok])
     return alpha_a, alpha_s, support
 
 
@@ -358,6 +375,8 @@ def state_consensus(
     anchor: str = "state",
     align: str = "bin",
     align_window: int = 4,
+    align_max_demos: int = 32,
+    seed: int = 0,
     gain_scope: str = "global",
     gain_ridge: float = 0.1,
     gain_prior: float = 1.0,
@@ -390,7 +409,7 @@ def state_consensus(
     support = action_stats.support
     if anchor == "state" and align == "nearest":
         raw_a, raw_s, support = aligned_statistics(
-            state, action, bin_index, episode, bins, align_window, leave_one_out
+            state, action, bin_index, episode, bins, align_window, leave_one_out, align_max_demos, seed
         )
     else:
         raw_a = action_stats.anchor
@@ -501,6 +520,8 @@ def curate_consensus(
         anchor=cfg.anchor,
         align=cfg.align,
         align_window=cfg.align_window,
+        align_max_demos=cfg.align_max_demos,
+        seed=cfg.seed,
         gain_scope=cfg.gain_scope,
         gain_ridge=cfg.gain_ridge,
         gain_prior=cfg.gain_prior,

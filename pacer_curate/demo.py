@@ -62,7 +62,7 @@ def _prepare(out: Path) -> None:
     if not out.exists():
         out.mkdir(parents=True)
     elif (out / DEMO_MARKER).exists():
-        for child in ("raw", "curated", "curated-centred"):
+        for child in ("raw", "curated", "curated-paper", "curated-centred"):
             shutil.rmtree(out / child, ignore_errors=True)
     elif any(out.iterdir()):
         raise ValueError(

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from pacer_curate.config import CurationConfig, PhaseConfig
-from pacer_curate.consensus import robust_gain, state_consensus, window_mean, window_median
+from pacer_curate.consensus import (
+    aligned_statistics,
+    robust_gain,
+    state_consensus,
+    window_mean,
+    window_median,
+)
 from pacer_curate.pipeline import curate
 from pacer_curate.ribbon import assign_bins
 from pacer_curate.stats import MAD_SCALE
@@ -88,18 +94,46 @@ def test_windowed_mean_and_median_match_per_frame_loops(rng: np.random.Generator
             np.testing.assert_allclose(med[t], np.median(values[rows], axis=0), atol=1e-12)
 
 
+def _aligned(d, **kw):
+    bins = 12
+    phase = d.frame_index / np.maximum(np.bincount(d.episode_index)[d.episode_index] - 1, 1)
+    bin_index = assign_bins(phase, bins)
+    return aligned_statistics(d.state, d.action, bin_index, d.episode_index, bins, 2, **kw)
+
+
+def test_nearest_alignment_in_chunks_equals_one_block() -> None:
+    d = make_demos(n_demos=7, dim=3, frames=(40, 60), seed=5)
+    whole = _aligned(d)
+    chunked = _aligned(d, block=50)  # a few queries per chunk
+    for a, b in zip(whole, chunked, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_nearest_alignment_votes_with_a_seeded_subset_of_the_other_demos() -> None:
+    d = make_demos(n_demos=9, dim=3, frames=(40, 60), seed=5)
+    exact = _aligned(d, max_demos=8)  # every other demo votes
+    assert exact[2].max() == 8
+    np.testing.assert_array_equal(_aligned(d, max_demos=20)[0], exact[0])  # a cap above the count is exact
+    sub = _aligned(d, max_demos=3, seed=1)
+    assert set(np.unique(sub[2])) <= {3, 4}  # 4 demos drawn per bin: 3 votes for their own frames, 4 else
+    np.testing.assert_array_equal(_aligned(d, max_demos=3, seed=1)[0], sub[0])  # same seed, same draw
+    assert not np.array_equal(_aligned(d, max_demos=3, seed=2)[0], sub[0])
+    # four votes estimate the same median: closer to it than the actions are
+    assert np.nanmedian(np.abs(sub[0] - exact[0])) < 0.5 * np.nanmedian(np.abs(exact[0] - d.action))
+
+
 # ------------------------------------------------------------------------------ properties of the default
 
 
 @pytest.mark.parametrize("dim", [2, 7, 14, 26])
-def test_recovery_preset_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed: int) -> None:
+def test_default_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed: int) -> None:
     """Do no harm: without slips, >= 95% of frames keep w >= 0.9 (the paper's z: 30-75% below 0.5)."""
     d = make_demos(n_demos=10, dim=dim, segments_per_demo=(0, 0), seed=seed)
     res = curate(
         d.state,
         d.action,
         d.episode_index,
-        CurationConfig.from_preset("recovery", phase=TIME),
+        CurationConfig(phase=TIME),
         frame_index=d.frame_index,
     )
     assert np.mean(res.weight >= 0.9) >= 0.95
@@ -109,13 +143,14 @@ def test_recovery_preset_keeps_clean_demos_trusted_whatever_the_dimension(dim: i
     assert np.mean(paper.weight >= 0.9) < 0.8  # the property is the new default's, not the paper's
 
 
-def test_recovery_preset_does_not_flag_real_like_recordings(seed: int) -> None:
+def test_default_does_not_flag_real_like_recordings(seed: int) -> None:
     """Return-home arm demos (few, 6-D) and many-demo 26-D teleop with per-demo offsets: <= 15% w < 0.5."""
     from recipes.regimes.simulator import return_home_demos, teleop_demos
 
     for state, action, episode in (return_home_demos(4, 6, seed), teleop_demos(30, 26, seed)):
-        w = curate(state, action, episode, CurationConfig.from_preset("recovery", phase=TIME)).weight
-        assert np.mean(w < 0.5) <= 0.15
+        for cfg in (CurationConfig(phase=TIME), CurationConfig()):  # the time phase and the default phase
+            w = curate(state, action, episode, cfg).weight
+            assert np.mean(w < 0.5) <= 0.15
 
 
 def _planted(seed: int, magnitude: float):

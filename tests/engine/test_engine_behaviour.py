@@ -48,7 +48,10 @@ def test_paper_z_score_flags_more_inliers_as_the_action_dimension_grows():
     for dim in (2, 14):
         demos = make_demos(n_demos=8, dim=dim, seed=3)
         res = curate(
-            demos.state, demos.action, demos.episode_index, CurationConfig(phase=PhaseConfig(method="time"))
+            demos.state,
+            demos.action,
+            demos.episode_index,
+            CurationConfig.from_preset("paper", phase=PhaseConfig(method="time")),
         )
         clean_low.append(np.mean(res.weight[~demos.corrupted] < 0.5))
     assert clean_low[1] > clean_low[0]

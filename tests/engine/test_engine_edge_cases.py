@@ -87,12 +87,15 @@ def test_empty_bins_are_nan_in_the_ribbon_only():
 def test_frames_no_other_demo_reaches_keep_their_label_by_default():
     state, action, episode = _demos([40, 23])
     phase_cfg = PhaseConfig(method="time")
-    res = curate(state, action, episode, CurationConfig(bins=200, phase=phase_cfg))
+    # align='bin': a frame's support is the other demos in its own bin (nearest alignment searches a window)
+    res = curate(state, action, episode, CurationConfig(bins=200, align="bin", phase=phase_cfg))
     alone = res.support == 0
     assert alone.any()
     np.testing.assert_array_equal(res.weight[alone], 1.0)
     np.testing.assert_allclose(res.target[alone], action[alone])
-    widened = curate(state, action, episode, CurationConfig(bins=200, phase=phase_cfg, no_support="widen"))
+    widened = curate(
+        state, action, episode, CurationConfig(bins=200, align="bin", phase=phase_cfg, no_support="widen")
+    )
     assert (widened.support > 0).all()
     _finite(widened)
 
@@ -112,8 +115,8 @@ def test_without_leave_one_out_a_demo_votes_for_itself_and_hides_its_own_slip():
     action = 1.0 + 0.01 * rng.normal(size=(120, 1))
     action[20:40] += 0.5  # demo 0 slips over a third of its length
     cfg = dict(bins=6, z_score="centred", phase=PhaseConfig(method="time"))
-    loo = curate(state, action, episode, CurationConfig(**cfg))
-    pooled = curate(state, action, episode, CurationConfig(leave_one_out=False, **cfg))
+    loo = curate(state, action, episode, CurationConfig.from_preset("paper", **cfg))
+    pooled = curate(state, action, episode, CurationConfig.from_preset("paper", leave_one_out=False, **cfg))
     assert loo.weight[20:40].max() < 0.1 and pooled.weight[20:40].mean() > 0.9
     _finite(pooled)
 

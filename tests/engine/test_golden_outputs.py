@@ -38,6 +38,12 @@ ENGINE_CASES = {
 }
 
 
+DEFAULT_CASES = {  # the default (not in the paper: consensus.py), pinned when it became the default
+    "default_time": (dict(bins=16), "ec5597f7b8ae073c"),
+    "default_time_vote_subset": (dict(bins=16, align_max_demos=2), "421453d884d79e10"),
+}
+
+
 def digest(*arrays: np.ndarray) -> str:
     h = hashlib.sha256()
     for a in arrays:
@@ -51,6 +57,15 @@ def test_engine_outputs_match_the_pinned_hash(case: str) -> None:
     d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
     cfg = CurationConfig.from_preset("paper", **top, phase=phase)  # the paper's math, pinned
     assert cfg.phase == PhaseConfig(**{**dict(method="learned", normalise="global"), **phase})
+    r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
+    assert digest(r.phase, r.weight, r.target) == expected
+
+
+@pytest.mark.parametrize("case", sorted(DEFAULT_CASES))
+def test_default_outputs_match_the_pinned_hash(case: str) -> None:
+    top, expected = DEFAULT_CASES[case]
+    d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
+    cfg = CurationConfig(**top, phase=PhaseConfig(method="time"))
     r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
     assert digest(r.phase, r.weight, r.target) == expected
 
