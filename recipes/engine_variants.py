@@ -65,7 +65,7 @@ def main() -> None:
             rows = []
             for seed in range(args.seeds):
                 demos = make_demos(n_demos=10, dim=dim, seed=100 + seed)
-                cfg = CurationConfig(z_score=z_score, residual=residual, seed=seed)
+                cfg = CurationConfig.from_preset("paper", z_score=z_score, residual=residual, seed=seed)
                 res = curate(demos.state, demos.action, demos.episode_index, cfg)
                 m = detection_metrics(res.weight, demos.corrupted)
                 clean, far = ~demos.corrupted, frames_since_slip(demos) > 40
@@ -80,7 +80,7 @@ def main() -> None:
 
     big = make_demos(n_demos=100, dim=14, frames=(250, 350), seed=0)
     t0 = time.perf_counter()
-    res = curate(big.state, big.action, big.episode_index, CurationConfig())
+    res = curate(big.state, big.action, big.episode_index, CurationConfig.from_preset("paper"))
     total = time.perf_counter() - t0
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items())
     lines += [

@@ -32,7 +32,11 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--methods", nargs="+", choices=METHODS)
     p.add_argument("--eval-backend", choices=("inprocess", "lerobot-eval"))
     p.add_argument("--train-backend", choices=("lerobot-train", "inprocess"))
-    p.add_argument("--curate-args", default="", help='extra pacer-curate options, e.g. "--z-score centred"')
+    p.add_argument(
+        "--curate-args",
+        default=None,
+        help='pacer-curate options (default "--preset paper"; "" curates with the defaults)',
+    )
     p.add_argument("--jobs", type=int, help="trainings run at the same time (lerobot-train backend)")
     p.add_argument("--fresh", action="store_true", help="delete the work directory first")
     return p.parse_args(argv)
@@ -56,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
             setattr(plan, name, getattr(args, name))
     if args.seeds:
         plan.seeds = tuple(args.seeds)
-    if args.curate_args:
+    if args.curate_args is not None:
         plan.curate_args = tuple(shlex.split(args.curate_args))
     if args.methods:
         plan.methods = tuple(args.methods)

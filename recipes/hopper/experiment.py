@@ -53,7 +53,8 @@ class Plan:
     )
     extra_train_args: dict[str, list[str]] = field(default_factory=dict)
     jobs: int = 1  # trainings run at the same time (lerobot-train backend only)
-    curate_args: tuple[str, ...] = ()  # extra `pacer-curate` options (default: the paper's settings)
+    # `pacer-curate` options: the paper's math (the row docs/results/hopper.md reports as "PACER")
+    curate_args: tuple[str, ...] = ("--preset", "paper")
 
     rnn_batch_size: int = 64  # BC-RNN: batch of windows (Table 3)
     rnn_stride: int = 16  # BC-RNN: windows per epoch = frames / stride (Table 3: sequence 32, stride 16)

@@ -27,8 +27,15 @@ from .report import LABELS, claim_check, fmt, markdown_table, summarise_returns
 
 ROOT = Path(__file__).resolve().parents[2]
 VARIANTS: dict[str, list[str]] = {
-    "PACER, centred z": ["--z-score", "centred"],
-    "PACER, phase = time / 1000-step horizon": ["--phase-method", "time", "--phase-horizon", "1000"],
+    "PACER, centred z": ["--preset", "paper", "--z-score", "centred"],
+    "PACER, phase = time / 1000-step horizon": [
+        "--preset",
+        "paper",
+        "--phase-method",
+        "time",
+        "--phase-horizon",
+        "1000",
+    ],
 }
 
 
