@@ -3,8 +3,10 @@
 Reading never needs the videos or the Hub: ``meta/`` and ``data/`` parquet/json files are read directly with
 pyarrow, and v2.1 layouts (one parquet per episode, ``meta/*.jsonl``) are mapped to the v3.0 layout in memory.
 Writing goes to a temporary directory beside OUT that is renamed into place only when everything succeeded
-(:func:`atomic_directory`), so an exception or Ctrl-C leaves no partial OUT. Statistics of new or changed
-features are computed with LeRobot's own helpers (``lerobot.datasets.compute_stats``).
+(:func:`atomic_directory`), so an exception or Ctrl-C leaves no partial OUT. LeRobot's own code writes the
+data files, their schema, the JSON files and the statistics (``lerobot.datasets.io_utils``, ``feature_utils``,
+``compute_stats``, ``lerobot.utils.io_utils``); what stays hand-written says why in a ``# hand-written:``
+line (table: docs/ecosystem.md, "What dataset_io.py reuses from LeRobot and what it writes itself").
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from pacer_curate.schema import column_to_numpy
 V21, V30 = "v2.1", "v3.0"
 SUPPORTED_VERSIONS = (V21, V30)
 FLOAT_DTYPES = ("float16", "float32", "float64")
+# hand-written: LeRobot's (lerobot.datasets.utils) import torch, which reading must not; a test pins them
 DEFAULT_CHUNK_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
@@ -142,6 +145,7 @@ class SourceDataset:
         return self.table.column(key).to_numpy()
 
 
+# hand-written: LeRobot builds columns with datasets.Dataset.from_dict (torch import); this keeps IN's type
 def numpy_to_column(values: np.ndarray, feature: dict, like: pa.DataType | None = None) -> pa.Array:
     """Arrow column for ``values`` laid out as LeRobot stores ``feature`` (scalar when shape is (1,))."""
     values = np.asarray(values, dtype=feature["dtype"])
@@ -165,6 +169,7 @@ def _one_line(err: BaseException, limit: int = 120) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+# hand-written: lerobot.utils.io_utils.load_json imports torch and fails with a traceback, not one line
 def _load_text(path: Path) -> str:
     try:
         data = path.read_bytes()
@@ -181,32 +186,33 @@ def _load_text(path: Path) -> str:
         ) from None
 
 
+def _parse_json(text: str, path: Path, lineno: int | None = None) -> Any:
+    """``json.loads(text)`` of ``path`` (of its line ``lineno``); a one-line DatasetError naming the place."""
+    where = f"{path}" if lineno is None else f"{path} line {lineno}"
+    fix = "repair the file" if lineno is None else "repair the line"
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        at = f"line {err.lineno} column {err.colno}" if lineno is None else f"column {err.colno}"
+        raise DatasetError(f"{where} is not valid JSON ({err.msg} at {at}); {fix}") from None
+    except RecursionError:
+        why = " to be a LeRobot metadata file; restore it" if lineno is None else f"; {fix}"
+        raise DatasetError(f"{where} is nested too deeply{why}") from None
+
+
 def _load_json(path: Path) -> Any:
     """The JSON value of ``path``; one-line errors naming the file (unreadable, not UTF-8, invalid JSON)."""
-    try:
-        return json.loads(_load_text(path))
-    except json.JSONDecodeError as err:
-        raise DatasetError(
-            f"{path} is not valid JSON ({err.msg} at line {err.lineno} column {err.colno}); repair the file"
-        ) from None
-    except RecursionError:
-        raise DatasetError(f"{path} is nested too deeply to be a LeRobot metadata file; restore it") from None
+    return _parse_json(_load_text(path), path)
 
 
+# hand-written: LeRobot's load_jsonlines lives in its converter script (jsonlines extra, whole dataset stack)
 def _load_jsonl_lines(path: Path) -> list[tuple[int, dict]]:
     """``(line number, object)`` for every non-empty line of a JSON-lines file."""
     entries = []
     for lineno, line in enumerate(_load_text(path).splitlines(), start=1):
         if not line.strip():
             continue
-        try:
-            value = json.loads(line)
-        except json.JSONDecodeError as err:
-            raise DatasetError(
-                f"{path} line {lineno} is not valid JSON ({err.msg} at column {err.colno}); repair the line"
-            ) from None
-        except RecursionError:
-            raise DatasetError(f"{path} line {lineno} is nested too deeply; repair the line") from None
+        value = _parse_json(line, path, lineno)
         if not isinstance(value, dict):
             raise DatasetError(f"{path} line {lineno} is not a JSON object; repair the line")
         entries.append((lineno, value))
@@ -217,6 +223,7 @@ def _load_jsonl(path: Path) -> list[dict]:
     return [value for _, value in _load_jsonl_lines(path)]
 
 
+# hand-written: LeRobot reads through datasets.Dataset.from_parquet (torch import, an on-disk arrow cache)
 def _read_parquet(path: Path) -> pa.Table:
     """``pq.read_table`` with a one-line error naming the file (truncated, garbled, not parquet...)."""
     try:
@@ -230,6 +237,7 @@ def _read_parquet(path: Path) -> pa.Table:
         ) from None
 
 
+# hand-written: LeRobot has no such check; mismatched data files fail later inside datasets or pyarrow
 def _check_same_schema(root: Path, tables: list[tuple[str, pa.Table]]) -> None:
     """Every data file has the first file's columns and types (else concatenation would mix or fail)."""
     first_rel, first = tables[0]
@@ -255,6 +263,7 @@ def _concat(tables: list[pa.Table]) -> pa.Table:
     return pa.concat_tables(tables, promote_options="default") if len(tables) > 1 else tables[0]
 
 
+# hand-written: LeRobot's check_version_compatibility raises for v2.1 and get_safe_version asks the Hub
 def detect_version(root: Path) -> str:
     """The ``codebase_version`` of ``root``; one-line errors for a missing path or a non-LeRobot folder."""
     if not root.exists():
@@ -319,6 +328,7 @@ def _template_matches(template: Any, expected: list[tuple[str, dict]]) -> bool:
         return False
 
 
+# hand-written: LeRobotDatasetMetadata downloads into IN when a file is missing, drops info keys and stats/*
 def _read_v30(root: Path) -> SourceDataset:
     from pacer_curate.validate import check_info, check_template
 
@@ -407,10 +417,12 @@ def _read_v30(root: Path) -> SourceDataset:
     )
 
 
+# hand-written: LeRobot 0.6.1 no longer defines the v2.1 path templates (its converter globs the files)
 V21_DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
 V21_VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
 
 
+# hand-written: LeRobot's legacy_load_* raise KeyError on a line without index, keep a conflicting line
 def _v21_episodes(path: Path) -> tuple[list[dict], list[str]]:
     """meta/episodes.jsonl sorted by episode_index; identical repeated lines dropped (warning)."""
     from pacer_curate.validate import short
@@ -442,6 +454,7 @@ def _v21_episodes(path: Path) -> tuple[list[dict], list[str]]:
     return [by_index[i] for i in sorted(by_index)], warnings
 
 
+# hand-written: LeRobot's legacy_load_tasks keeps the last of two conflicting lines without a word
 def _v21_tasks(path: Path) -> list[dict]:
     """meta/tasks.jsonl sorted by task_index; identical repeated lines dropped."""
     from pacer_curate.validate import short
@@ -463,6 +476,7 @@ def _v21_tasks(path: Path) -> list[dict]:
     return [by_index[i] for i in sorted(by_index)]
 
 
+# hand-written: LeRobot's convert_data globs data/*/*.parquet, ignoring data_path and episodes.jsonl
 def _v21_data_files(root: Path, info: dict, legacy: list[dict], warnings: list[str]) -> dict[int, Path]:
     """The parquet file of each listed episode (data_path, else the standard v2.1 template)."""
     from pacer_curate.validate import check_template
@@ -515,6 +529,7 @@ def _short(value: Any) -> str:
     return short(value, 80)
 
 
+# hand-written: LeRobot's convert_* functions write a new root on disk; this maps IN to v3.0 in memory
 def _read_v21(root: Path) -> SourceDataset:
     """v2.1: data/chunk-*/episode_*.parquet, meta/episodes.jsonl, tasks.jsonl, episodes_stats.jsonl.
 
@@ -658,6 +673,7 @@ def _read_v21(root: Path) -> SourceDataset:
     )
 
 
+# hand-written: convert_info writes a file and drops/reorders keys (DatasetInfo); same dict, pinned by a test
 def _v30_info(info: dict) -> dict:
     """meta/info.json of a v2.1 dataset rewritten for v3.0 (as lerobot's convert_info does)."""
     info = copy.deepcopy(info)
@@ -676,6 +692,7 @@ def _v30_info(info: dict) -> dict:
     return info
 
 
+# hand-written: LeRobot's convert_data sizes and writes files from v2.1 episode files, not an in-memory table
 def _partition_by_episode(table: pa.Table, size_mb: int, chunks_size: int) -> list[DataFile]:
     """Split rows into data files of about ``size_mb`` each, never splitting an episode."""
     n = table.num_rows
@@ -694,11 +711,13 @@ def _partition_by_episode(table: pa.Table, size_mb: int, chunks_size: int) -> li
     return files
 
 
+# hand-written: LeRobot parses no file names (it keeps chunk/file indices in meta/episodes)
 def _chunk_file(rel_path: str) -> tuple[int, int]:
     parts = Path(rel_path).parts
     return int(parts[-2].split("-")[1]), int(parts[-1].split("-")[1].split(".")[0])
 
 
+# hand-written: cast_stats_to_numpy imports torch, splits names at '/' and accepts non-numbers silently
 def _stats_to_numpy(stats: Any, where: Path | str = "stats") -> dict[str, dict[str, np.ndarray]]:
     """Statistics read from JSON as numpy arrays; a one-line error naming ``where`` for non-numbers."""
     if not isinstance(stats, dict):
@@ -722,6 +741,7 @@ def _stats_to_numpy(stats: Any, where: Path | str = "stats") -> dict[str, dict[s
     return out
 
 
+# hand-written: LeRobot has no content hash of a dataset folder (the run record pins IN with it)
 def fingerprint(root: Path, *, hash_videos: bool = False) -> str:
     """sha256 over every file's relative path, size and content (videos by path and size unless asked)."""
     digest = hashlib.sha256()
@@ -752,6 +772,7 @@ _STATS_BLOCK = 4_000_000
 """Bound on the (episodes x quantiles x frames x dims) comparisons of one block of equal-length episodes."""
 
 
+# hand-written: compute_episode_stats takes ~5-15 ms an episode; same floats in blocks (it is the fallback)
 def episode_stats(values: np.ndarray, feature: dict, bounds: list[tuple[int, int]]) -> list[dict]:
     """Per-episode LeRobot stats (``compute_episode_stats``) of one numeric column, the same floats.
 
@@ -860,11 +881,16 @@ def write_curated(
     from lerobot.datasets.compute_stats import aggregate_stats
     from lerobot.datasets.feature_utils import get_hf_features_from_features
     from lerobot.datasets.io_utils import write_table_one_row_group_per_episode
+    from lerobot.datasets.utils import DEFAULT_TASKS_PATH, INFO_PATH, STATS_PATH
+    from lerobot.utils.io_utils import write_json
     from tqdm import tqdm
 
     info = copy.deepcopy(src.info)
+    fps = _feature_fps(info)
     for name, col in columns.items():
         info["features"][name] = copy.deepcopy(col.feature)
+        if fps is not None and info["features"][name].get("dtype") != "video":
+            info["features"][name].setdefault("fps", fps)
     table = src.table
     for name, col in columns.items():
         like = table.schema.field(name).type if name in table.column_names else None
@@ -920,10 +946,11 @@ def write_curated(
                 episodes = episodes.append_column(colname, arr)
     stats = {k: v for k, v in stats.items() if k in info["features"]}
 
-    (tmp / "meta").mkdir(parents=True, exist_ok=True)
-    (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    (tmp / "meta" / "stats.json").write_text(json.dumps(_serialize(stats), indent=4))
-    pq.write_table(src.tasks, tmp / "meta" / "tasks.parquet")
+    write_json(info, tmp / INFO_PATH)  # not write_info: DatasetInfo drops IN's unknown keys and reorders them
+    write_json(_serialize(stats), tmp / STATS_PATH)
+    # hand-written: write_tasks re-encodes through pandas (IN's types can change: large_string -> string)
+    pq.write_table(src.tasks, tmp / DEFAULT_TASKS_PATH)
+    # hand-written: write_episodes writes only meta/episodes/chunk-000/file-000; OUT keeps IN's episode files
     ep_chunk = episodes.column("meta/episodes/chunk_index").to_numpy()
     ep_file = episodes.column("meta/episodes/file_index").to_numpy()
     for chunk, file in sorted(set(zip(ep_chunk.tolist(), ep_file.tolist(), strict=True))):
@@ -939,6 +966,16 @@ def write_curated(
     return {"videos": carry_videos(src.videos, tmp, link=link_videos, progress=progress)}
 
 
+def _feature_fps(info: dict) -> Any:
+    """The ``fps`` of OUT's new features: IN's ``fps`` when its non-video features carry one, else None.
+
+    LeRobot's v2.1 -> v3.0 conversion (``convert_info``, and :func:`_v30_info` for v2.1 inputs) writes the
+    dataset's ``fps`` into every non-video feature; ``LeRobotDataset.create`` writes none. OUT follows IN."""
+    carried = any("fps" in ft for ft in info["features"].values() if ft.get("dtype") != "video")
+    return info["fps"] if carried else None
+
+
+# hand-written: LeRobot's _copy_videos is private, needs an opened LeRobotDataset and never hard-links
 def carry_videos(videos: list[VideoFile], out: Path, *, link: bool = True, progress: bool = False) -> dict:
     """Hard-link (``link``, where the file system allows) or copy every existing video into ``out``.
 
@@ -963,6 +1000,7 @@ def carry_videos(videos: list[VideoFile], out: Path, *, link: bool = True, progr
     return report
 
 
+# hand-written: LeRobot's serialize_dict splits feature names at '/' and keeps aggregate_stats' set order
 def _serialize(stats: dict) -> dict:
     """Statistics as JSON-ready lists, keys sorted: identical runs write identical meta/stats.json bytes
     (LeRobot's ``aggregate_stats`` builds its dict from a set)."""
@@ -972,6 +1010,7 @@ def _serialize(stats: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------- output safety
+# hand-written: LeRobot writes in place, not atomically; all below makes OUT appear whole, never over IN
 
 TMP_SUFFIX = ".pacer-tmp"
 BACKUP_TAG = ".pacer-old-"
