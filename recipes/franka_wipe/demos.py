@@ -1,10 +1,11 @@
 """Scripted wiping operator and the LeRobot dataset of its demonstrations (paper Sec. 4, Fig. 1).
 
 Each demonstration starts at the circle's start point (plus the env's start noise) and follows a time-indexed
-reference around ``arc_fraction`` of the circle. Pace varies per demo (a duration drawn from
-``duration_range`` and a smooth monotone time warp) and the command carries small white noise. Perturbations
-are short segments at random phases where a constant biased velocity (random direction, ``perturb_magnitude``
-m/s) is added to the command; the frames they cover are marked in ``ground_truth.corrupted``.
+reference around ``arc_fraction`` of the circle (0.9: the open arc; 1.0: the full circle of the paper's
+Fig. 1). Pace varies per demo (a duration drawn from ``duration_range`` and a smooth monotone time warp) and
+the command carries small white noise. Perturbations are short segments at random phases where a constant
+biased velocity (random direction, ``perturb_magnitude`` m/s) is added to the command; the frames they cover
+are marked in ``ground_truth.corrupted``.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ class DemoConfig:
     """Std (m/s) of the white noise on the command."""
     feedback_gain: float = 2.0
     """1/s: the operator's pull back toward the reference point."""
+    arc_fraction: float = 0.9
+    """Share of the circle each demo sweeps: 0.9 keeps start and end apart (the open arc), 1.0 is the full
+    circle (start = end). Only the reference's arc changes; the random stream is the same."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -51,6 +55,7 @@ class DemoConfig:
             (0 < self.duration_range[0] <= self.duration_range[1], "duration_range must be 0 < lo <= hi"),
             (0 <= self.warp < 1, "warp must be in [0, 1) to keep the time warp monotone"),
             (self.perturb_direction in ("random", "outward"), "perturb_direction must be random|outward"),
+            (0 < self.arc_fraction <= 1, "arc_fraction must be in (0, 1] (1 = the full circle)"),
         ]
         for ok, message in checks:
             if not ok:
@@ -94,9 +99,9 @@ def _segments(rng: np.random.Generator, n_frames: int, cfg: DemoConfig) -> np.nd
 
 
 def generate_demos(cfg: DemoConfig | None = None, env: WipeEnv | None = None) -> Demos:
-    """Run the scripted operator in the MuJoCo env and return the recorded frames."""
+    """Run the scripted operator in the MuJoCo env (default: one sweeping ``cfg.arc_fraction``)."""
     cfg = cfg or DemoConfig()
-    env = env or WipeEnv()
+    env = env or WipeEnv(arc_fraction=cfg.arc_fraction)
     rng = np.random.default_rng(cfg.seed)
     circle, fps = env.circle, env.fps
     rows: dict[str, list] = {k: [] for k in ("state", "action", "clean", "corrupted", "episode", "frame")}

@@ -57,11 +57,17 @@ def rollout(env: WipeEnv, policy, pre, post, seed: int) -> tuple[np.ndarray, dic
     return env.path(), metrics
 
 
-def evaluate_checkpoint(pretrained: Path, n_rollouts: int, episode_length: int) -> dict:
-    """Rollouts of one checkpoint: per-rollout metrics and paths (lists, JSON-ready)."""
+def evaluate_checkpoint(
+    pretrained: Path, n_rollouts: int, episode_length: int, arc_fraction: float = 0.9
+) -> dict:
+    """Rollouts of one checkpoint: per-rollout metrics and paths (lists, JSON-ready).
+
+    ``arc_fraction`` is the arc the policy was shown (1.0: the full circle): the episode ends when it is
+    swept, and progress is measured against it (``lerobot-eval``: ``--env.arc_fraction``).
+    """
     torch.set_num_threads(1)
     policy, pre, post = load_policy(pretrained)
-    env = WipeEnv(episode_length=episode_length)
+    env = WipeEnv(episode_length=episode_length, arc_fraction=arc_fraction)
     rows, paths = [], []
     for k in range(n_rollouts):
         path, metrics = rollout(env, policy, pre, post, ROLLOUT_SEED0 + k)
@@ -72,16 +78,18 @@ def evaluate_checkpoint(pretrained: Path, n_rollouts: int, episode_length: int) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m recipes.franka_wipe.evaluate PRETRAINED N_ROLLOUTS EPISODE_LENGTH OUT_JSON``."""
+    """``python -m recipes.franka_wipe.evaluate PRETRAINED N_ROLLOUTS EPISODE_LENGTH OUT_JSON [ARC]``."""
     import json
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 4:
+    if len(args) not in (4, 5):
         raise SystemExit(
-            "usage: python -m recipes.franka_wipe.evaluate PRETRAINED N_ROLLOUTS EPISODE_LENGTH OUT_JSON"
+            "usage: python -m recipes.franka_wipe.evaluate PRETRAINED N_ROLLOUTS EPISODE_LENGTH OUT_JSON "
+            "[ARC_FRACTION (default 0.9)]"
         )
-    result = evaluate_checkpoint(Path(args[0]), int(args[1]), int(args[2]))
+    arc = float(args[4]) if len(args) == 5 else 0.9
+    result = evaluate_checkpoint(Path(args[0]), int(args[1]), int(args[2]), arc)
     Path(args[3]).write_text(json.dumps(result))
     return 0
 

@@ -1,5 +1,8 @@
 """The Franka wiping experiment of the paper's Table 2: demos -> pacer-curate -> lerobot-train -> rollouts.
 
+Two sets of demonstrations come from the same generator, perturbations and seeds: the open arc (0.9 of the
+circle, the main table and the ablations) and the full circle (start = end, the paper's Fig. 1; the rows
+``..., full circle``), each with its own curations and its own env for the rollouts (``arc_fraction``).
 Every stage writes its outputs under ``out`` and is skipped when they already exist, so an interrupted run
 resumes where it stopped. Training runs ``lerobot-train`` (Appendix B settings, same data and epochs for
 every method); evaluation runs in-process (:mod:`recipes.franka_wipe.evaluate`).
@@ -7,6 +10,7 @@ every method); evaluation runs in-process (:mod:`recipes.franka_wipe.evaluate`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -23,6 +27,8 @@ import numpy as np
 from .demos import DemoConfig, generate_demos, write_dataset
 
 BIN = Path(sys.executable).parent
+OPEN_ARC, FULL_CIRCLE_ARC = 0.9, 1.0
+"""``arc_fraction`` of the demos and the rollout env: the open arc (main table) and the full circle."""
 
 
 @dataclass(frozen=True)
@@ -33,10 +39,16 @@ class Method:
     policy_type: str
     curation: str = "default"
     policy_args: tuple[str, ...] = ()
+    full_circle: bool = False
+    """Trained on the full-circle demonstrations and rolled out in the full-circle env."""
 
     @property
     def slug(self) -> str:
         return "".join(c if c.isalnum() else "_" for c in self.name.lower()).strip("_")
+
+    @property
+    def arc_fraction(self) -> float:
+        return FULL_CIRCLE_ARC if self.full_circle else OPEN_ARC
 
 
 METHODS = (
@@ -45,7 +57,7 @@ METHODS = (
     Method("BC-RNN", "pacer_bcrnn"),
     Method("ILEED", "pacer_ileed"),
     Method("PACER (paper)", "pacer", "paper"),
-    Method("PACER (recovery)", "pacer", "recovery"),
+    Method("PACER (default)", "pacer", "default"),
 )
 ABLATIONS = (  # ablations of the paper's method (on top of --preset paper)
     Method("PACER, phase = time", "pacer", "time"),
@@ -61,18 +73,22 @@ ABLATIONS = (  # ablations of the paper's method (on top of --preset paper)
     Method("PACER, centred z", "pacer", "centred"),
     Method("PACER, without leave-one-out", "pacer", "no_loo"),
 )
+FULL_CIRCLE = (  # the same training and evaluation on the full-circle demonstrations (issue #16)
+    Method("BC, full circle", "pacer_bc", full_circle=True),
+    Method("PACER (default), full circle", "pacer", "default", full_circle=True),
+    Method("PACER (paper), full circle", "pacer", "paper", full_circle=True),
+)
 CURATIONS = {
     "default": (),
     "paper": ("--preset", "paper"),
-    "recovery": ("--preset", "recovery"),
     "time": ("--preset", "paper", "--phase-method", "time"),
     "centred": ("--preset", "paper", "--z-score", "centred"),
     "no_loo": ("--preset", "paper", "--no-leave-one-out"),
 }
-"""pacer-curate options of each curation (all on the same raw demonstrations): ``paper`` is the paper's
-math (``--preset paper``), ``recovery`` the state-conditioned, temporally pooled consensus proposed as the
-new default (``--preset recovery``; docs/method.md), ``default`` the engine's dataclass defaults (the
-baselines read their raw actions from it)."""
+"""pacer-curate options of each curation (all on the same raw demonstrations): ``default`` is the project's
+default (plain ``pacer-curate IN OUT``: the state-conditioned, temporally pooled consensus, not in the paper,
+docs/method.md; the baselines read their raw actions from it too), ``paper`` the paper's math
+(``--preset paper``), the others the ablations on top of ``--preset paper``."""
 
 MLP_BATCH = 8192  # Table 3, shared by BC / PACER / Weighted-BC / ILEED
 RNN_BATCH, RNN_SEQ, RNN_STRIDE = 64, 32, 16  # Table 3, BC-RNN
@@ -89,6 +105,8 @@ class RunConfig:
     episode_length: int = 300
     methods: tuple[Method, ...] = METHODS
     ablations: tuple[Method, ...] = ABLATIONS
+    full_circle: tuple[Method, ...] = FULL_CIRCLE
+    full_circle_seeds: tuple[int, ...] = (0, 1, 2)
     curate_seed: int = 0
     jobs: int = 1
     """(method, seed) runs trained at the same time (each lerobot-train is mostly single-threaded)."""
@@ -97,6 +115,14 @@ class RunConfig:
     def say(self, message: str) -> None:
         if self.log:
             print(f"[franka_wipe {time.strftime('%H:%M:%S')}] {message}", flush=True)
+
+    def data_dir(self, full_circle: bool = False) -> Path:
+        """Raw demos (``raw``) and curations (``curated_KEY``) of the open arc or of the full circle."""
+        return self.out / ("data_full_circle" if full_circle else "data")
+
+    def demo_config(self, full_circle: bool = False) -> DemoConfig:
+        """The demo generator's options: the full circle changes only ``arc_fraction``."""
+        return dataclasses.replace(self.demos, arc_fraction=FULL_CIRCLE_ARC) if full_circle else self.demos
 
 
 def _env() -> dict[str, str]:
@@ -161,21 +187,23 @@ def train_command(method: Method, data: Path, out: Path, seed: int, batch: int, 
     return cmd + list(method.policy_args)
 
 
-def prepare_data(cfg: RunConfig, curations: set[str]) -> dict:
-    """Raw demonstrations and their curations; returns facts about them (frames, lengths, detection)."""
-    data = cfg.out / "data"
+def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False) -> dict:
+    """Raw demonstrations and their curations; returns the curation commands (``commands``)."""
+    data = cfg.data_dir(full_circle)
     raw = data / "raw"
     if not (raw / "meta" / "info.json").exists():
         shutil.rmtree(raw, ignore_errors=True)
-        cfg.say(f"generating {cfg.demos.n_demos} demonstrations -> {raw}")
-        demos = generate_demos(cfg.demos)
+        what = "full-circle" if full_circle else "open-arc"
+        cfg.say(f"generating {cfg.demos.n_demos} {what} demonstrations -> {raw}")
+        demos = generate_demos(cfg.demo_config(full_circle))
         write_dataset(demos, raw)
     facts: dict = {"commands": {}}
     for key in sorted(curations):
         dst = data / f"curated_{key}"
         cmd = [str(BIN / "pacer-curate"), str(raw), str(dst), "--quiet", "--seed", str(cfg.curate_seed)]
         cmd += list(CURATIONS[key])
-        facts["commands"][key] = " ".join(["pacer-curate", "RAW", f"OUT/curated_{key}", *cmd[4:]])
+        shown = f"OUT/{data.name}/curated_{key}"
+        facts["commands"][key] = " ".join(["pacer-curate", f"OUT/{data.name}/raw", shown, *cmd[4:]])
         if not (dst / "meta" / "info.json").exists():
             shutil.rmtree(dst, ignore_errors=True)
             cfg.say(f"curating ({key}) -> {dst}")
@@ -185,19 +213,28 @@ def prepare_data(cfg: RunConfig, curations: set[str]) -> dict:
     return facts
 
 
-def curation_quality(cfg: RunConfig, key: str) -> dict:
-    """Detection metrics of w < 0.5 vs the ground truth, and Kendall tau of phase vs time per demo."""
+def phase_choice(root: Path) -> dict:
+    """The phase the curation used, from its run record ``meta/pacer/curation.json`` (``phase_quality``)."""
+    record = json.loads((root / "meta" / "pacer" / "curation.json").read_text())
+    q = record.get("phase_quality", {})
+    keys = ("method", "requested", "normalise", "verdict", "reason", "kendall_tau_median")
+    return {k: q.get(k) for k in keys}
+
+
+def curation_quality(cfg: RunConfig, key: str, full_circle: bool = False) -> dict:
+    """Detection metrics of w < 0.5 vs the ground truth, Kendall tau of phase vs time per demo, the phase."""
     from scipy.stats import kendalltau
 
     from pacer_curate.metrics import detection_metrics
 
-    root = cfg.out / "data" / f"curated_{key}"
+    data = cfg.data_dir(full_circle)
+    root = data / f"curated_{key}"
     names = ["pacer.weight", "pacer.phase", "pacer.action", "action", "ground_truth.corrupted"]
     cols = read_columns(root, names + ["episode_index", "frame_index"])
     bad = cols["ground_truth.corrupted"] > 0.5
     det = detection_metrics(cols["pacer.weight"], bad)
     # The generator is deterministic: regenerate the demos for the operator's unperturbed commands.
-    clean = generate_demos(cfg.demos).clean_action.astype(np.float64)
+    clean = generate_demos(cfg.demo_config(full_circle)).clean_action.astype(np.float64)
     if clean.shape == cols["action"].shape:
         raw_err = np.linalg.norm(cols["action"] - clean, axis=1)
         tgt_err = np.linalg.norm(cols["pacer.action"] - clean, axis=1)
@@ -211,8 +248,9 @@ def curation_quality(cfg: RunConfig, key: str) -> dict:
     for ep in np.unique(cols["episode_index"]):
         rows = cols["episode_index"] == ep
         taus.append(float(kendalltau(cols["frame_index"][rows], cols["pacer.phase"][rows])[0]))
-    seconds = cfg.out / "data" / f"curate_{key}.seconds"
-    return {**det, "kendall_tau": taus, "curate_s": float(seconds.read_text()) if seconds.exists() else None}
+    seconds = data / f"curate_{key}.seconds"
+    curate_s = float(seconds.read_text()) if seconds.exists() else None
+    return {**det, "kendall_tau": taus, "curate_s": curate_s, "phase": phase_choice(root)}
 
 
 def episode_lengths(root: Path) -> list[int]:
@@ -222,7 +260,7 @@ def episode_lengths(root: Path) -> list[int]:
 
 def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
     """Train one (method, seed) with lerobot-train (skipped if done) and roll it out (skipped if done)."""
-    data = cfg.out / "data" / f"curated_{method.curation}"
+    data = cfg.data_dir(method.full_circle) / f"curated_{method.curation}"
     run = cfg.out / "train" / method.slug / f"seed{seed}"
     result_path = cfg.out / "eval" / method.slug / f"seed{seed}.json"
     batch, steps = train_steps(method, episode_lengths(data), cfg.epochs)
@@ -245,7 +283,7 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
         tmp = result_path.with_suffix(".rollouts.json")
         tmp.parent.mkdir(parents=True, exist_ok=True)
         eval_cmd = [sys.executable, "-m", "recipes.franka_wipe.evaluate", str(pretrained)]
-        eval_cmd += [str(cfg.n_rollouts), str(cfg.episode_length), str(tmp)]
+        eval_cmd += [str(cfg.n_rollouts), str(cfg.episode_length), str(tmp), str(method.arc_fraction)]
         _run(eval_cmd, cfg.out / "logs" / f"eval_{method.slug}_seed{seed}.log")
         res = json.loads(tmp.read_text())
         tmp.unlink()
@@ -257,6 +295,7 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
             command=" ".join(cmd),
             train_s=float((run / "train.seconds").read_text()) if (run / "train.seconds").exists() else None,
             eval_s=time.time() - t0,
+            arc_fraction=method.arc_fraction,
         )
         result_path.parent.mkdir(parents=True, exist_ok=True)
         result_path.write_text(json.dumps(res))
@@ -296,12 +335,19 @@ def summarise(results: list[dict]) -> dict:
 def run(cfg: RunConfig) -> dict:
     """The whole experiment; returns everything the report needs."""
     t_start = time.time()
-    rows = list(cfg.methods) + list(cfg.ablations)
-    facts = prepare_data(cfg, {m.curation for m in rows})
-    quality = {key: curation_quality(cfg, key) for key in sorted({m.curation for m in rows})}
+    ablations = cfg.ablations if cfg.ablation_seeds else ()
+    full = cfg.full_circle if cfg.full_circle_seeds else ()
+    rows = list(cfg.methods) + list(ablations) + list(full)
+    open_keys = sorted({m.curation for m in list(cfg.methods) + list(ablations)})
+    full_keys = sorted({m.curation for m in full})
+    facts = prepare_data(cfg, set(open_keys))
+    quality = {key: curation_quality(cfg, key) for key in open_keys}
+    facts_full = prepare_data(cfg, set(full_keys), full_circle=True) if full else {"commands": {}}
+    quality_full = {key: curation_quality(cfg, key, full_circle=True) for key in full_keys}
     results: dict[str, list[dict]] = {}
     order = [(m, s) for s in cfg.seeds for m in cfg.methods]
-    order += [(m, s) for s in cfg.ablation_seeds for m in cfg.ablations]
+    order += [(m, s) for s in cfg.ablation_seeds for m in ablations]
+    order += [(m, s) for s in cfg.full_circle_seeds for m in full]
     order.sort(key=lambda ms: ms[1])  # every row's seed 0 first: a cut-short run still covers every row
     with ThreadPoolExecutor(max_workers=max(1, cfg.jobs)) as pool:
         done = list(pool.map(lambda ms: train_and_eval(cfg, *ms), order))
@@ -310,10 +356,15 @@ def run(cfg: RunConfig) -> dict:
     return {
         "rows": [m.name for m in rows],
         "methods": [m.name for m in cfg.methods],
-        "ablations": [m.name for m in cfg.ablations],
+        "ablations": [m.name for m in ablations],
+        "full_circle": [m.name for m in full],
+        "ablation_seeds": list(cfg.ablation_seeds) if ablations else [],
+        "full_circle_seeds": list(cfg.full_circle_seeds) if full else [],
         "summary": {name: summarise(res) for name, res in results.items()},
         "results": results,
         "quality": quality,
+        "quality_full_circle": quality_full,
         "curate_commands": facts["commands"],
+        "curate_commands_full_circle": facts_full["commands"],
         "wall_s": time.time() - t_start,
     }

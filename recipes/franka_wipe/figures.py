@@ -23,50 +23,58 @@ def _circle(ax, circle: WipeCircle) -> None:
     ax.tick_params(labelsize=6)
 
 
-def plot_demos(state: np.ndarray, corrupted: np.ndarray, episode: np.ndarray, path: Path) -> None:
-    """Fig. 1: one panel per demonstration; frames with an injected perturbation in red."""
+def _panels(n: int, width: float, height: float):
+    """A figure with one panel per item (at most 5 a row), each showing the reference circle."""
+    cols = max(1, min(5, n))
+    rows = max(1, math.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
     circle = WipeCircle()
+    for ax in axes.ravel()[:n]:
+        _circle(ax, circle)
+    return fig, axes.ravel()
+
+
+def _save(fig, axes, n: int, title: str, path: Path) -> None:
+    """Blank the unused panels, title the figure and write it to ``path``."""
+    for ax in axes[n:]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_demos(
+    state: np.ndarray,
+    corrupted: np.ndarray,
+    episode: np.ndarray,
+    path: Path,
+    title: str = "Franka wiping demonstrations (red: perturbed command)",
+) -> None:
+    """Fig. 1: one panel per demonstration; frames with an injected perturbation in red."""
     eps = np.unique(episode)
-    cols = min(5, len(eps))
-    rows = math.ceil(len(eps) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows), squeeze=False)
-    for ax, ep in zip(axes.ravel(), eps, strict=False):
+    fig, axes = _panels(len(eps), 2.2, 2.2)
+    for ax, ep in zip(axes, eps, strict=False):
         idx = np.flatnonzero(episode == ep)
         xy, bad = state[idx], corrupted[idx].astype(bool)
-        _circle(ax, circle)
         ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.2)
         for t in np.flatnonzero(bad):
             seg = xy[t : t + 2]
             ax.plot(seg[:, 0], seg[:, 1], color="red", lw=2.2)
         ax.plot(*xy[0], "o", color="k", ms=3)
         ax.set_title(f"demo {int(ep)}", fontsize=8)
-    for ax in axes.ravel()[len(eps) :]:
-        ax.axis("off")
-    fig.suptitle("Franka wiping demonstrations (red: perturbed command)", fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, axes, len(eps), title, path)
 
 
 def plot_rollouts(paths_by_method: dict[str, list[np.ndarray]], path: Path) -> None:
     """Fig. 2: rollouts of every method over the reference circle (one panel per method)."""
-    circle = WipeCircle()
     names = list(paths_by_method)
-    cols = min(5, len(names))
-    rows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.7 * rows), squeeze=False)
-    for ax, name in zip(axes.ravel(), names, strict=False):
-        _circle(ax, circle)
+    fig, axes = _panels(len(names), 2.6, 2.7)
+    for ax, name in zip(axes, names, strict=False):
         for xy in paths_by_method[name]:
             xy = np.asarray(xy)
             ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=0.8, alpha=0.7)
             ax.plot(*xy[0], "o", color="k", ms=2)
         ax.set_title(name, fontsize=7)
-    for ax in axes.ravel()[len(names) :]:
-        ax.axis("off")
-    fig.suptitle("Franka wiping rollouts (seed 0, all evaluation starts)", fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, axes, len(names), "Franka wiping rollouts (seed 0, all evaluation starts)", path)

@@ -10,6 +10,15 @@ from recipes.machine import describe_machine
 
 PACER_ROW = "PACER (paper)"
 """The row the paper's claim is checked on (its math: ``pacer-curate --preset paper``)."""
+DEFAULT_ROW = "PACER (default)"
+"""The project's default curation (plain ``pacer-curate IN OUT``; not in the paper)."""
+ROWS_TEXT = (
+    "Rows: *PACER (paper)* is the paper's math (`pacer-curate --preset paper`: Sec. 3.2-3.5 with Table 3's "
+    "constants, the learned state-only phase); *PACER (default)* is this project's default curation (plain "
+    "`pacer-curate IN OUT`, not in the paper: a state-conditioned anchor, temporally pooled and calibrated "
+    "consensus and `--phase-method auto`, see docs/method.md). Both train the same `pacer` policy. The "
+    "baselines train on the raw `action` of the same dataset."
+)
 PAPER = {  # Table 2 of the paper: (RMSE mean, std, CI), (MaxDev mean, std, CI)
     "BC": ((0.1733, 0.0166, 0.0188), (0.3239, 0.0297, 0.0336)),
     "BC-RNN": ((0.2445, 0.0265, 0.0300), (0.4791, 0.0484, 0.0548)),
@@ -45,26 +54,144 @@ def _table(names: list[str], summary: dict) -> list[str]:
 def claim_check(summary: dict, methods: list[str]) -> list[str]:
     baselines = [m for m in methods if not m.startswith("PACER") and m in summary]
     if PACER_ROW not in summary or not baselines:
-        return ["PACER or the baselines did not run; no comparison."]
+        return [f"{PACER_ROW} or the baselines did not run; no comparison."]
     best = min(baselines, key=lambda m: summary[m]["rmse"]["mean"])
     best_max = min(baselines, key=lambda m: summary[m]["max_dev"]["mean"])
     p = summary[PACER_ROW]
     rmse_red = 1 - p["rmse"]["mean"] / summary[best]["rmse"]["mean"]
     max_ratio = summary[best_max]["max_dev"]["mean"] / p["max_dev"]["mean"]
     change = f"{100 * abs(rmse_red):.0f}% {'lower' if rmse_red >= 0 else 'higher'}"
-    return [
-        f"- Best baseline by RMSE: **{best}** ({summary[best]['rmse']['mean']:.4f} m). PACER: "
+    lines = [
+        f"- Best baseline by RMSE: **{best}** ({summary[best]['rmse']['mean']:.4f} m). {PACER_ROW}: "
         f"{p['rmse']['mean']:.4f} m, i.e. **{change}** RMSE than the best baseline (paper: 45% lower, "
         "Weighted-BC 0.1492 -> PACER 0.0818).",
-        f"- Best baseline by MaxDev: **{best_max}** ({summary[best_max]['max_dev']['mean']:.4f} m). PACER: "
+        f"- Best baseline by MaxDev: **{best_max}** ({summary[best_max]['max_dev']['mean']:.4f} m). "
+        f"{PACER_ROW}: "
         f"{p['max_dev']['mean']:.4f} m, a factor **{max_ratio:.2f}** (paper: 2.07, 0.2804 -> 0.1356).",
         f"- Claim reproduced (>= 40% lower RMSE and > 2x lower MaxDev than the best baseline): "
         f"**{'yes' if rmse_red >= 0.40 and max_ratio > 2 else 'no'}**.",
     ]
+    if DEFAULT_ROW in summary:
+        d = summary[DEFAULT_ROW]
+        red = 1 - d["rmse"]["mean"] / summary[best]["rmse"]["mean"]
+        ratio = summary[best_max]["max_dev"]["mean"] / d["max_dev"]["mean"]
+        lines.append(
+            f"- {DEFAULT_ROW}: RMSE {d['rmse']['mean']:.4f} m ({100 * abs(red):.0f}% "
+            f"{'lower' if red >= 0 else 'higher'} than {best}), MaxDev {d['max_dev']['mean']:.4f} m "
+            f"(a factor {ratio:.2f} vs {best_max})."
+        )
+    return lines
+
+
+def _taus(q: dict) -> str:
+    taus = sorted(q["kendall_tau"])
+    return f"{taus[0]:.3f} / {taus[len(taus) // 2]:.3f}"
+
+
+def _phase(q: dict) -> str:
+    ph = q.get("phase") or {}
+    method = ph.get("method") or "?"
+    if ph.get("normalise") and method == "learned":
+        method += f" ({ph['normalise']})"
+    return f"{method} (`--phase-method {ph.get('requested') or '?'}`)"
+
+
+def _skipped(flag: str) -> list[str]:
+    return [f"Not run in this invocation ({flag}).", ""]
+
+
+def full_circle_section(result: dict) -> list[str]:
+    """The section on the full-circle demonstrations (start = end, the paper's Fig. 1)."""
+    names, summary = result.get("full_circle", []), result["summary"]
+    quality = result.get("quality_full_circle", {})
+    lines = [
+        "## Full-circle demonstrations",
+        "",
+        "The same demo generator, perturbations and seeds, but every demonstration sweeps the whole circle "
+        "(`arc_fraction = 1`: it starts and ends at the same point, as in the paper's Fig. 1); rollouts run "
+        "in the full-circle env (`WipeEnv(arc_fraction=1.0)`, `lerobot-eval --env.type=pacer_wipe "
+        "--env.arc_fraction=1.0`), so progress, *arc completed* and the episode end refer to the full loop. "
+        "Training and evaluation are exactly those of the open-arc rows.",
+        "",
+    ]
+    if not result.get("full_circle_seeds"):
+        return lines + _skipped("`--no-full-circle` or empty `--full-circle-seeds`")
+    lines += [*_table(names, summary), ""] if names else []
+    if quality:
+        lines += [
+            "Phase chosen by each curation (`meta/pacer/curation.json`, `phase_quality`) and Kendall tau of "
+            "`pacer.phase` against the frame index per demonstration (min / median), with the detection of "
+            "the perturbed frames (w < 0.5):",
+            "",
+            "| Curation | phase used | verdict | why | tau min / median | AUROC | precision | recall |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for key, q in quality.items():
+            ph = q.get("phase") or {}
+            why = (ph.get("reason") or "").replace("|", "/")
+            lines.append(
+                f"| {key} | {_phase(q)} | {ph.get('verdict')} | {why} | {_taus(q)} | {q['auroc']:.3f} | "
+                f"{q['precision']:.3f} | {q['recall']:.3f} |"
+            )
+        lines.append("")
+    lines += [*full_circle_findings(result), ""]
+    lines += ["Curation commands:", ""]
+    lines += [f"- `{c}`" for c in result.get("curate_commands_full_circle", {}).values()]
+    return lines + [""]
+
+
+def full_circle_findings(result: dict) -> list[str]:
+    """Two or three sentences on what the full circle changed, from this run's numbers."""
+    summary, quality = result["summary"], result.get("quality_full_circle", {})
+    out = []
+    qd, qp = quality.get("default"), quality.get("paper")
+    if qd and qp:
+        pd, pp = qd.get("phase") or {}, qp.get("phase") or {}
+        chose = pd.get("method")
+        how = "kept the" if chose == "learned" else "rejected the learned phase and used the"
+        text = (
+            f"With start = end, the default curation's `--phase-method auto` {how} **{chose}** phase "
+            f"(tau min / median {_taus(qd)}), while `--preset paper` keeps the paper's learned state-only "
+            f"phase (verdict *{pp.get('verdict')}*, tau {_taus(qp)})"
+        )
+        if pp.get("verdict") != "ok":
+            text += (
+                ": one state-only score cannot give the shared start/end state both ends of the phase, so "
+                "the last frames of every loop are binned with the first ones and judged against the wrong "
+                "part of the other demos"
+            )
+        out.append(text + ".")
+    pairs = [
+        (name.removesuffix(", full circle"), name)
+        for name in result.get("full_circle", [])
+        if name in summary and name.removesuffix(", full circle") in summary
+    ]
+    if pairs:
+        parts = [
+            f"{open_} {summary[open_]['rmse']['mean']:.4f} -> {summary[full]['rmse']['mean']:.4f} m"
+            for open_, full in pairs
+        ]
+        out.append("RMSE, open arc -> full circle: " + "; ".join(parts) + ".")
+    base = "BC, full circle"
+    rows = [n for n in (f"{DEFAULT_ROW}, full circle", f"{PACER_ROW}, full circle") if n in summary]
+    if base in summary and rows:
+        b = summary[base]
+        parts = []
+        for n in rows:
+            red = 1 - summary[n]["rmse"]["mean"] / b["rmse"]["mean"]
+            ratio = b["max_dev"]["mean"] / summary[n]["max_dev"]["mean"]
+            better = "lower" if red >= 0 else "higher"
+            parts.append(
+                f"{n.removesuffix(', full circle')} {100 * abs(red):.0f}% {better} RMSE and MaxDev a factor "
+                f"{ratio:.2f}"
+            )
+        out.append("Against BC on the full circle: " + "; ".join(parts) + ".")
+    return [" ".join(out)] if out else ["The full-circle rows did not run; no comparison."]
 
 
 def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -> str:
     summary, quality = result["summary"], result["quality"]
+    abl_run = bool(result.get("ablation_seeds", True))
     d = cfg.demos
     lines = [
         "# Franka wiping in MuJoCo (paper Sec. 4, Table 2, Figs. 1-2)",
@@ -89,7 +216,10 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         "",
         "Mean ± std over seeds of the per-seed mean over rollouts, [95% CI = 1.96 std / sqrt(n), the paper's "
         "convention]. *progress*: fraction of the demonstrated arc swept; *arc completed*: rollouts that "
-        "reached the end of the arc within the step limit.",
+        "reached the end of the arc within the step limit. Open arc (0.9 of the circle); the full circle is "
+        "in its own section below.",
+        "",
+        ROWS_TEXT,
         "",
         *_table(result["methods"], summary),
         "",
@@ -101,28 +231,32 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         "",
         "## Ablations",
         "",
-        *_table(result["ablations"], summary),
+        "Each on top of the paper's math (`--preset paper`), open arc.",
         "",
-        "- *phase = time*: `pacer-curate --phase-method time`; *centred z*: `--z-score centred`; "
-        "*without leave-one-out*: `--no-leave-one-out` (each demo votes in its own consensus).",
+        *(_skipped("`--no-ablations` or empty `--ablation-seeds`") if not abl_run else []),
+        *([*_table(result["ablations"], summary), ""] if result["ablations"] else []),
+        "- *phase = time*: `pacer-curate --preset paper --phase-method time`; *centred z*: `--z-score "
+        "centred`; *without leave-one-out*: `--no-leave-one-out` (each demo votes in its own consensus).",
         "- *weights only*: `--policy.type=pacer --policy.use_repaired_targets=false` (w * Huber on the raw "
         "action); *repair only*: `--policy.use_weights=false` (unit weights on the repaired targets). Both "
-        "on the default curation: the same targets/weights the full method uses, one part switched off.",
+        "on the `--preset paper` curation: the same targets/weights PACER (paper) uses, one part switched "
+        "off.",
         "",
+        *full_circle_section(result),
         "## PACER's detection of the perturbed frames",
         "",
-        "Frames flagged when w < 0.5, against `ground_truth.corrupted`; Kendall tau of the phase against "
-        "the frame index, per demonstration.",
+        "Open arc. Frames flagged when w < 0.5, against `ground_truth.corrupted`; the phase the curation "
+        "used and the Kendall tau of the phase against the frame index, per demonstration.",
         "",
-        "| Curation | AUROC | precision | recall | flagged | corrupted | tau min / median | curate (s) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Curation | AUROC | precision | recall | flagged | corrupted | phase | tau min / median "
+        "| curate (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for key, q in quality.items():
-        taus = sorted(q["kendall_tau"])
         lines.append(
             f"| {key} | {q['auroc']:.3f} | {q['precision']:.3f} | {q['recall']:.3f} | "
-            f"{q['flagged_fraction']:.3f} | {q['corrupted_fraction']:.3f} | {taus[0]:.3f} / "
-            f"{taus[len(taus) // 2]:.3f} | {q['curate_s'] if q['curate_s'] is not None else 'n/a'} |"
+            f"{q['flagged_fraction']:.3f} | {q['corrupted_fraction']:.3f} | {_phase(q)} | {_taus(q)} | "
+            f"{q['curate_s'] if q['curate_s'] is not None else 'n/a'} |"
         )
     lines += [
         "",
@@ -139,7 +273,7 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
                 f"| {key} | {e['raw_perturbed']:.4f} | {e['target_perturbed']:.4f} | {e['raw_clean']:.4f} | "
                 f"{e['target_clean']:.4f} |"
             )
-    lines += ["", "Curation commands (RAW = `OUT/data/raw`):", ""]
+    lines += ["", "Curation commands (OUT = the work folder, `--out`):", ""]
     lines += [f"- `{c}`" for c in result["curate_commands"].values()]
     lines += ["", "## Training commands (seed 0; other seeds change `--seed`)", ""]
     for name in result["rows"]:
@@ -165,6 +299,16 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         "",
         "Fig. 1: the demonstrations; red = frames whose command carried an injected perturbation.",
         "",
+        *(
+            [
+                "![full-circle demonstrations](franka_wipe_demos_full_circle.png)",
+                "",
+                "Fig. 1b: the full-circle demonstrations (same generator and seeds, start = end).",
+                "",
+            ]
+            if result.get("full_circle_seeds")
+            else []
+        ),
         "![rollouts](franka_wipe_rollouts.png)",
         "",
         "Fig. 2: rollouts (seed 0) of every row over the reference circle (dashed).",

@@ -77,11 +77,38 @@ def test_learned_state_only_phase_orders_every_demo_in_time(demos) -> None:
         demos.state.astype(np.float64),
         demos.action.astype(np.float64),
         demos.episode_index,
-        config=CurationConfig(),
+        config=CurationConfig.from_preset("paper"),
     )
     for rows in demos.episodes():
         tau = kendalltau(demos.frame_index[rows], res.phase[rows])[0]
         assert tau > 0.9
+
+
+@pytest.mark.slow
+def test_full_circle_defeats_the_learned_phase_and_auto_uses_the_frame_order() -> None:
+    """Start = end (the paper's Fig. 1): g(x) cannot rank the seam; ``--phase-method auto`` sees it."""
+    from pacer_curate.config import PhaseConfig
+    from pacer_curate.phase import estimate_phase_report
+
+    cfg = DemoConfig(n_demos=4, perturb_rate=2.0, perturb_length=10, seed=1, arc_fraction=1.0)
+    full = generate_demos(cfg)
+    for rows in full.episodes():
+        assert np.linalg.norm(full.state[rows[0]] - full.state[rows[-1]]) < 0.03  # back at the start
+    state, episode = full.state.astype(np.float64), full.episode_index
+    _, learned = estimate_phase_report(state, episode, PhaseConfig(method="learned"), seed=0)
+    _, auto = estimate_phase_report(state, episode, PhaseConfig(method="auto"), seed=0)
+    assert learned["verdict"] != "ok" and learned["seam"]["detected"]
+    assert auto["method"] in ("aligned", "cyclic") and auto["verdict"] == "ok"
+    assert min(auto["kendall_tau"].values()) > 0.9
+
+
+def test_full_circle_demos_share_the_open_arcs_random_stream() -> None:
+    cfg = DemoConfig(n_demos=2, seed=3)
+    open_arc, full = generate_demos(cfg), generate_demos(DemoConfig(n_demos=2, seed=3, arc_fraction=1.0))
+    np.testing.assert_array_equal(open_arc.corrupted[:40], full.corrupted[:40])  # same segments, same start
+    np.testing.assert_allclose(open_arc.state[0], full.state[0])
+    with pytest.raises(ValueError, match="arc_fraction"):
+        DemoConfig(arc_fraction=1.2)
 
 
 def test_outward_perturbations_push_away_from_the_circle_centre() -> None:

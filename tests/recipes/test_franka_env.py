@@ -85,6 +85,25 @@ def test_path_metrics_measure_radial_distance_from_the_circle() -> None:
     assert m["progress"] == pytest.approx(1.0, abs=1e-6)
 
 
-def test_a_full_loop_is_rejected_because_start_and_end_coincide() -> None:
+def test_more_than_one_loop_is_rejected_because_every_state_is_revisited() -> None:
     with pytest.raises(ValueError, match="arc_fraction"):
-        WipeCircle(arc_fraction=1.0)
+        WipeCircle(arc_fraction=1.5)
+    assert WipeCircle(arc_fraction=1.0).arc == pytest.approx(2 * np.pi)
+
+
+def test_full_circle_episode_ends_after_the_whole_loop() -> None:
+    full = WipeEnv(episode_length=400, arc_fraction=1.0)
+    _, info, terminated = _follow_circle(full)
+    assert terminated and info["is_success"] and info["progress"] >= 1.0
+    assert full.circle.radial_deviation(full.path()).max() < 0.03
+    swept = full.circle.swept_angle(full.path())
+    assert swept[-1] >= 2 * np.pi and swept[: len(swept) // 2].max() < 1.2 * np.pi  # not done half-way
+    m = path_metrics(WipeCircle(arc_fraction=0.9), full.path())  # the same path is 1/0.9 of the open arc
+    assert m["progress"] == pytest.approx(info["progress"] / 0.9, rel=1e-6)
+
+
+def test_env_config_passes_the_arc_to_the_env() -> None:
+    from lerobot_env_pacer_wipe.config import PacerWipeEnvConfig
+
+    assert PacerWipeEnvConfig().gym_kwargs["arc_fraction"] == 0.9
+    assert PacerWipeEnvConfig(arc_fraction=1.0).gym_kwargs["arc_fraction"] == 1.0

@@ -12,7 +12,8 @@ import pytest
 
 pytest.importorskip("lerobot_env_pacer_wipe")
 
-from recipes.franka_wipe.experiment import METHODS, summarise, train_steps  # noqa: E402
+from recipes.franka_wipe.__main__ import config_from, parse  # noqa: E402
+from recipes.franka_wipe.experiment import FULL_CIRCLE, METHODS, summarise, train_steps  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -38,6 +39,54 @@ def test_summary_is_over_per_seed_means_with_the_papers_ci() -> None:
     assert s["max_dev"]["mean"] == pytest.approx(2 * per_seed.mean())
 
 
+def test_rows_default_and_paper_curations() -> None:
+    by_name = {m.name: m for m in METHODS + FULL_CIRCLE}
+    assert "PACER (recovery)" not in by_name
+    assert by_name["PACER (default)"].curation == "default" and by_name["PACER (paper)"].curation == "paper"
+    for name in ("BC, full circle", "PACER (default), full circle", "PACER (paper), full circle"):
+        assert by_name[name].full_circle and by_name[name].arc_fraction == 1.0
+        open_arc, full = by_name[name.removesuffix(", full circle")], by_name[name]
+        assert (open_arc.policy_type, open_arc.curation) == (full.policy_type, full.curation)
+        assert open_arc.arc_fraction == 0.9
+
+
+def test_cli_seeds_and_skips() -> None:
+    cfg = config_from(parse(["--seeds", "0", "1", "2", "--ablation-seeds", "--full-circle-seeds", "0", "1"]))
+    assert cfg.seeds == (0, 1, 2) and cfg.ablation_seeds == () and not cfg.ablations
+    assert cfg.full_circle_seeds == (0, 1) and cfg.full_circle == FULL_CIRCLE
+    cfg = config_from(parse(["--no-full-circle", "--ablation-seeds", "0"]))
+    assert cfg.full_circle_seeds == () and not cfg.full_circle and cfg.ablation_seeds == (0,)
+    assert cfg.demo_config(full_circle=True).arc_fraction == 1.0 and cfg.demo_config().arc_fraction == 0.9
+    cfg = config_from(parse(["--smoke"]))
+    assert [m.name for m in cfg.methods] == ["BC", "PACER (paper)", "PACER (default)"]
+    assert cfg.full_circle == FULL_CIRCLE and cfg.full_circle_seeds == (0,)
+
+
+def test_report_handles_skipped_ablations_and_full_circle(tmp_path) -> None:
+    from recipes.franka_wipe.experiment import ABLATIONS
+    from recipes.franka_wipe.report import write_report
+
+    cfg = config_from(parse(["--ablation-seeds", "--no-full-circle"]))
+    result = {
+        "rows": [],
+        "methods": [m.name for m in METHODS],
+        "ablations": [m.name for m in ABLATIONS],
+        "full_circle": [m.name for m in FULL_CIRCLE],
+        "ablation_seeds": [],
+        "full_circle_seeds": [],
+        "summary": {},
+        "results": {},
+        "quality": {},
+        "quality_full_circle": {},
+        "curate_commands": {},
+        "curate_commands_full_circle": {},
+        "wall_s": 1.0,
+    }
+    text = write_report(result, cfg, "python -m recipes.franka_wipe", tmp_path / "r.md")
+    assert "## Full-circle demonstrations" in text and "`--no-full-circle`" in text
+    assert "| PACER, centred z | not run |" in text and "empty `--ablation-seeds`" in text
+
+
 @pytest.mark.slow
 def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     out, doc = tmp_path / "run", tmp_path / "doc" / "franka_wipe.md"
@@ -45,7 +94,13 @@ def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     text = doc.read_text()
-    for row in ("| BC |", "| PACER (paper) |", "AUROC", "lerobot-train", "Machine:"):
+    for row in ("| BC |", "| PACER (paper) |", "| PACER (default) |", "AUROC", "lerobot-train", "Machine:"):
         assert row in text
-    assert (doc.parent / "franka_wipe_demos.png").stat().st_size > 1000
-    assert (doc.parent / "franka_wipe_rollouts.png").stat().st_size > 1000
+    full = text.split("## Full-circle demonstrations", 1)[1].split("\n## ", 1)[0]
+    for row in ("| BC, full circle |", "| PACER (default), full circle |", "| PACER (paper), full circle |"):
+        assert row in full and f"{row} not run" not in full
+    assert "| default | aligned" in full or "| default | cyclic" in full  # auto saw the revisit
+    assert "| paper | learned" in full
+    assert "full circle" in text.split("## Training commands", 1)[1]
+    for png in ("franka_wipe_demos.png", "franka_wipe_demos_full_circle.png", "franka_wipe_rollouts.png"):
+        assert (doc.parent / png).stat().st_size > 1000

@@ -28,6 +28,9 @@ class PacerWipeEnvConfig(EnvConfig):
     """Control steps before truncation (15 s at 20 Hz; demonstrations last 6.5-9.5 s)."""
     start_noise: float = 0.005
     """Std (m) of the start position around the circle's start point (the demos' start distribution)."""
+    arc_fraction: float = 0.9
+    """Share of the circle a demonstration sweeps (the episode ends when it is swept): 0.9 = the open arc of
+    the recipe's main table, 1.0 = the full circle (``--env.arc_fraction=1.0``)."""
     metrics_path: str | None = None
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(
@@ -48,6 +51,7 @@ class PacerWipeEnvConfig(EnvConfig):
             "fps": self.fps,
             "episode_length": self.episode_length,
             "start_noise": self.start_noise,
+            "arc_fraction": self.arc_fraction,
             "metrics_path": self.metrics_path,
             "render_mode": self.render_mode,
         }

@@ -14,6 +14,8 @@ class WipeCircle:
     A demonstration covers slightly less than one loop (default 0.9) so that the state (x, y) alone orders
     progress: the first and last states are 36 degrees apart instead of coinciding, and a state-only phase
     g(x) can increase monotonically along the path (see docs/results/franka_wipe.md, "The loop seam").
+    ``arc_fraction=1`` is the full circle of the paper's Fig. 1 (start = end): the paper's learned phase
+    cannot order it, a phase that uses the frame order can (pacer-curate ``--phase-method auto``).
     """
 
     center: tuple[float, float] = (0.5, 0.0)
@@ -24,10 +26,10 @@ class WipeCircle:
     def __post_init__(self) -> None:
         if self.radius <= 0:
             raise ValueError(f"radius must be > 0 (got {self.radius})")
-        if not 0.0 < self.arc_fraction < 1.0:
+        if not 0.0 < self.arc_fraction <= 1.0:
             raise ValueError(
-                f"arc_fraction must be in (0, 1) (got {self.arc_fraction}): a full loop makes start and end "
-                "the same state, which a state-only phase cannot order"
+                f"arc_fraction must be in (0, 1] (got {self.arc_fraction}): more than one loop revisits "
+                "every state, which the state (x, y) cannot tell apart without a lap counter"
             )
 
     @property
