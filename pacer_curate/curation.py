@@ -25,6 +25,7 @@ from pacer_curate.schema import (
     CORRUPTED,
     CURATION_PATH,
     LOW_TRUST,
+    PACER_COLUMNS,
     PHASE,
     RAW,
     RIBBON_PATH,
@@ -220,7 +221,7 @@ def curate_dataset(
         raise CurationError(
             f"{in_path} was curated with --replace-action (it has '{RAW}'); curate the original dataset"
         )
-    for key in (PHASE, WEIGHT, TARGET):
+    for key in PACER_COLUMNS:
         if key in src.features:
             log(f"warning: input already has '{key}'; it is recomputed and replaced")
     state = src.vector(state_key, "state")

@@ -9,6 +9,7 @@ readers must not pay for.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ TARGET = "pacer.action"
 RAW = "pacer.action_raw"
 """The original action, kept here when ``--replace-action`` writes y* into ``action``."""
 PACER_COLUMNS = (PHASE, WEIGHT, TARGET)
+"""The columns ``pacer-curate IN OUT`` adds; a dataset without them is not curated."""
 CORRUPTED = "ground_truth.corrupted"
 """Ground-truth mask of planted corruptions (synthetic and recipe datasets only)."""
 STATE, ACTION = "observation.state", "action"
@@ -58,6 +60,14 @@ def __getattr__(name: str) -> Any:
 
         return getattr(lerobot_utils, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def action_columns(names: Collection[str]) -> tuple[str, str]:
+    """The (demonstrated action, repaired target y*) columns of a curated dataset with columns ``names``.
+
+    ``--replace-action`` writes y* into ``action`` and keeps the demonstrated action in :data:`RAW`.
+    """
+    return (RAW, ACTION) if RAW in names else (ACTION, TARGET)
 
 
 def column_to_numpy(column: pa.ChunkedArray | pa.Array, name: str = "column") -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -43,6 +44,19 @@ PathFn = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
 """(progress s of the length + 1 reference points, demo number, generator) -> (length + 1, dim) positions."""
 
 
+class Operator(TypedDict, total=False):
+    """The operator model's parameters besides the path, all optional (see :func:`operate_demos`)."""
+
+    frames: tuple[int, int]
+    segments_per_demo: tuple[int, int]
+    segment_len: tuple[int, int]
+    magnitude: float
+    noise: float
+    warp: float
+    gain: float
+    fps: float
+
+
 def warped_progress(length: int, warp: float, rng: np.random.Generator) -> np.ndarray:
     """A monotone warp s(u) of uniform time u in [0, 1] with s(0) = 0, s(1) = 1 (as in ``make_demos``)."""
     u = np.linspace(0.0, 1.0, length + 1)
@@ -65,9 +79,17 @@ def operate_demos(
     seed: int = 0,
     progress_of: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> SyntheticDemos:
-    """The operator of ``make_demos`` on an arbitrary per-demo reference ``path(s, i, rng)``.
+    """``n_demos`` demos of an operator tracking the per-demo reference ``path(s, i, rng)`` at its own pace.
 
-    ``progress_of(s, i)`` maps demo i's warped progress s to the reported ground-truth phase (default: s).
+    Args:
+        frames: range of demo lengths (pace variability: the same path in fewer or more frames).
+        segments_per_demo: inclusive range of planted segments per demo.
+        segment_len: inclusive range of a planted segment's length in frames.
+        magnitude: bias size as a multiple of the demo's median commanded speed.
+        noise: command noise, as a fraction of the median speed.
+        warp: strength of the smooth monotone time warp (|warp| < 1 keeps it monotone).
+        gain: proportional gain pulling the state back to the reference (so slips are corrected).
+        progress_of: maps demo i's warped progress s to the reported ground-truth phase (default: s).
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / fps
@@ -121,41 +143,10 @@ def operate_demos(
 
 
 def make_demos(
-    n_demos: int = 10,
-    dim: int = 2,
-    *,
-    frames: tuple[int, int] = (150, 250),
-    segments_per_demo: tuple[int, int] = (1, 2),
-    segment_len: tuple[int, int] = (8, 14),
-    magnitude: float = 1.5,
-    noise: float = 0.02,
-    warp: float = 0.3,
-    gain: float = 2.0,
-    fps: float = 30.0,
-    seed: int = 0,
-    task_seed: int = 0,
+    n_demos: int = 10, dim: int = 2, *, seed: int = 0, task_seed: int = 0, **operator: Unpack[Operator]
 ) -> SyntheticDemos:
-    """Generate ``n_demos`` demonstrations of one task.
+    """Generate ``n_demos`` demonstrations of one task: :func:`operate_demos` along :func:`reference_path`.
 
-    Args:
-        frames: range of demo lengths (pace variability: the same path in fewer or more frames).
-        segments_per_demo: inclusive range of planted segments per demo.
-        segment_len: inclusive range of a planted segment's length in frames.
-        magnitude: bias size as a multiple of the demo's median commanded speed.
-        noise: command noise, as a fraction of the median speed.
-        warp: strength of the smooth monotone time warp (|warp| < 1 keeps it monotone).
-        gain: proportional gain pulling the state back to the reference (so slips are corrected).
+    ``**operator`` are the operator model's parameters (:class:`Operator`: ``frames``, ``noise``...).
     """
-    return operate_demos(
-        n_demos,
-        lambda s, i, rng: reference_path(s, dim, task_seed),
-        frames=frames,
-        segments_per_demo=segments_per_demo,
-        segment_len=segment_len,
-        magnitude=magnitude,
-        noise=noise,
-        warp=warp,
-        gain=gain,
-        fps=fps,
-        seed=seed,
-    )
+    return operate_demos(n_demos, lambda s, i, rng: reference_path(s, dim, task_seed), seed=seed, **operator)

@@ -7,17 +7,33 @@ repeats, and demos start from per-demo offsets in a high-dimensional state. Each
 phase (a cycle fraction in [0, 1) for :func:`make_gait_demos`), with the same operator model as
 :func:`pacer_curate.synthetic.make_demos`: each demo tracks its reference at its own pace (per-demo length
 and a smooth monotone time warp), commanding velocities closed-loop, with optional planted biased segments.
-``**operator`` are the operator model's other parameters (``segment_len``, ``magnitude``, ``noise``,
-``warp``, ``gain``, ``fps``: see :func:`pacer_curate.synthetic.operate_demos`).
+``**operator`` are the operator model's parameters (:class:`~pacer_curate.synthetic.Operator`: ``frames``,
+``segments_per_demo``, ``magnitude``...: see :func:`pacer_curate.synthetic.operate_demos`); here a demo has at
+most one planted segment unless ``segments_per_demo`` says otherwise.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Unpack
 
 import numpy as np
 
-from pacer_curate.synthetic import SyntheticDemos, operate_demos, reference_path
+from pacer_curate.synthetic import Operator, PathFn, SyntheticDemos, operate_demos, reference_path
+
+TASK_OPERATOR: Operator = {"segments_per_demo": (0, 1)}
+"""The operator defaults of these tasks: at most one planted segment per demo."""
+
+
+def operate_task(
+    n_demos: int,
+    path: PathFn,
+    seed: int,
+    operator: Operator,
+    progress_of: Callable[[np.ndarray, int], np.ndarray] | None = None,
+) -> SyntheticDemos:
+    """:func:`~pacer_curate.synthetic.operate_demos` with ``operator`` over this module's defaults."""
+    return operate_demos(n_demos, path, seed=seed, progress_of=progress_of, **(TASK_OPERATOR | operator))
 
 
 def make_return_home_demos(
@@ -25,11 +41,9 @@ def make_return_home_demos(
     dim: int = 6,
     *,
     detour: float = 0.03,
-    frames: tuple[int, int] = (150, 250),
-    segments_per_demo: tuple[int, int] = (0, 1),
     seed: int = 0,
     task_seed: int = 0,
-    **operator: Any,
+    **operator: Unpack[Operator],
 ) -> SyntheticDemos:
     """Demos that go from a home pose to a goal and come back along nearly the same path (not in the paper).
 
@@ -49,14 +63,7 @@ def make_return_home_demos(
         back = (detour * extent * np.sin(np.pi * u) * (s > 0.5))[:, None] * side
         return home + out + back
 
-    return operate_demos(
-        n_demos,
-        path,
-        frames=frames,
-        segments_per_demo=segments_per_demo,
-        seed=seed,
-        **operator,
-    )
+    return operate_task(n_demos, path, seed, operator)
 
 
 def loop_path(s: np.ndarray, dim: int, task_seed: int = 0) -> np.ndarray:
@@ -77,25 +84,16 @@ def make_loop_demos(
     n_demos: int = 8,
     dim: int = 3,
     *,
-    frames: tuple[int, int] = (150, 250),
-    segments_per_demo: tuple[int, int] = (0, 1),
     seed: int = 0,
     task_seed: int = 0,
-    **operator: Any,
+    **operator: Unpack[Operator],
 ) -> SyntheticDemos:
     """Demos that trace one full closed loop (a wiping circle): start state = end state (not in the paper)."""
 
     def path(s: np.ndarray, i: int, rng: np.random.Generator) -> np.ndarray:
         return loop_path(s, dim, task_seed)
 
-    return operate_demos(
-        n_demos,
-        path,
-        frames=frames,
-        segments_per_demo=segments_per_demo,
-        seed=seed,
-        **operator,
-    )
+    return operate_task(n_demos, path, seed, operator)
 
 
 def make_gait_demos(
@@ -104,11 +102,9 @@ def make_gait_demos(
     *,
     cycles: tuple[float, float] = (3.0, 6.0),
     harmonic: float = 0.2,
-    frames: tuple[int, int] = (200, 300),
-    segments_per_demo: tuple[int, int] = (0, 1),
     seed: int = 0,
     task_seed: int = 0,
-    **operator: Any,
+    **operator: Unpack[Operator],
 ) -> SyntheticDemos:
     """A periodic gait-like task: joint angles repeat every cycle; no forward position (not in the paper).
 
@@ -134,15 +130,7 @@ def make_gait_demos(
     def progress_of(s: np.ndarray, i: int) -> np.ndarray:
         return np.mod(gait_phase(s, i), 1.0)
 
-    return operate_demos(
-        n_demos,
-        path,
-        frames=frames,
-        segments_per_demo=segments_per_demo,
-        seed=seed,
-        **operator,
-        progress_of=progress_of,
-    )
+    return operate_task(n_demos, path, seed, {"frames": (200, 300), **operator}, progress_of)
 
 
 def make_offset_demos(
@@ -150,11 +138,9 @@ def make_offset_demos(
     dim: int = 26,
     *,
     offset: float = 1.0,
-    frames: tuple[int, int] = (150, 250),
-    segments_per_demo: tuple[int, int] = (0, 1),
     seed: int = 0,
     task_seed: int = 0,
-    **operator: Any,
+    **operator: Unpack[Operator],
 ) -> SyntheticDemos:
     """A high-dimensional task whose demos start from per-demo offsets (not in the paper).
 
@@ -168,11 +154,4 @@ def make_offset_demos(
     def path(s: np.ndarray, i: int, rng: np.random.Generator) -> np.ndarray:
         return reference_path(s, dim, task_seed) + offsets[i]
 
-    return operate_demos(
-        n_demos,
-        path,
-        frames=frames,
-        segments_per_demo=segments_per_demo,
-        seed=seed,
-        **operator,
-    )
+    return operate_task(n_demos, path, seed, operator)

@@ -23,17 +23,14 @@ from pacer_curate.schema import (
     ACTION,
     CORRUPTED,
     CURATION_PATH,
+    PACER_COLUMNS,
     PHASE,
-    RAW,
     RIBBON_PATH,
     STATE,
-    TARGET,
     WEIGHT,
+    action_columns,
     column_to_numpy,
 )
-
-CURATED_COLUMNS = (PHASE, WEIGHT, TARGET)
-"""The columns `pacer-curate IN OUT` adds; a dataset without them is not curated."""
 
 
 @dataclass(frozen=True)
@@ -181,8 +178,7 @@ def load_curated(root: Path | str) -> CuratedDataset:
         return _matrix(table, name)[:, 0].astype(np.int64) if name in have else default
 
     frame_index = ints("frame_index", np.zeros(n, np.int64))
-    # With --replace-action, `action` holds y* and `pacer.action_raw` the original (docs/CONTRACT.md).
-    raw_name, target_name = (RAW, ACTION) if RAW in have else (ACTION, TARGET)
+    raw_name, target_name = action_columns(have)  # docs/CONTRACT.md
     raw_action = _matrix(table, raw_name)
     state = _matrix(table, STATE) if STATE in have else None
     ribbon_path = root / RIBBON_PATH
@@ -226,7 +222,7 @@ def _require_curated(root: Path, names: set[str]) -> None:
     """Refuse a dataset (by its declared features or its columns) that `pacer-curate IN OUT` did not write."""
     if not names:
         return
-    for needed in (*CURATED_COLUMNS, ACTION):
+    for needed in (*PACER_COLUMNS, ACTION):
         if needed not in names:
             raise ValueError(
                 f"{root} has no column {needed!r}: it is not a curated dataset, "

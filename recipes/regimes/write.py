@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from recipes.machine import describe_machine
@@ -40,50 +41,51 @@ def acceptance_lines(cells: list[CellResult], budgets: tuple[int, ...], label: s
     return lines + [""]
 
 
-def checks_lines(checks: dict) -> list[str]:
-    if not checks:
-        return []
-    lines = ["## Checks without training", ""]
-    names = [k for k in checks if k != "seconds"]
-    lines += [
+CHECK_TABLES: tuple[tuple[str, str, str, Callable[[dict], str]], ...] = (
+    (
+        "clean",
+        "data",
         "Clean data (no slips): fraction of frames with w >= 0.9 (target >= 0.95), time phase; "
         "`synthetic.make_demos` is the project's generator (10 demos, seeds 11-13), `regime simulator` this "
         "recipe's (base cell without slips).",
-        "",
-        "| data | " + " | ".join(names) + " |",
-        "|---|" + "---|" * len(names),
-    ]
-    for key in checks[names[0]]["clean"]:
-        lines.append(
-            f"| {key} | " + " | ".join(f"{checks[n]['clean'][key]['w>=0.9']:.3f}" for n in names) + " |"
-        )
-    lines += [
-        "",
+        lambda c: f"{c['w>=0.9']:.3f}",
+    ),
+    (
+        "detection",
+        "set",
         "Detection of the planted segments of `synthetic.make_demos(n_demos=N, dim=2, seed=11..13)` (seeds "
         "not used for tuning; the 200-demo set uses seed 11 only), time phase: AUROC of 1 - w "
         "(target >= 0.90) / precision / recall of w < 0.5.",
-        "",
-        "| set | " + " | ".join(names) + " |",
-        "|---|" + "---|" * len(names),
-    ]
-    for key in checks[names[0]]["detection"]:
-        cells = [checks[n]["detection"][key] for n in names]
-        lines.append(
-            f"| {key} | "
-            + " | ".join(f"{c['auroc']:.3f} / {c['precision']:.2f} / {c['recall']:.2f}" for c in cells)
-            + " |"
-        )
-    lines += [
-        "",
+        lambda c: f"{c['auroc']:.3f} / {c['precision']:.2f} / {c['recall']:.2f}",
+    ),
+    (
+        "real_like",
+        "recording",
         "Real-like clean recordings, time phase: fraction of frames with w < 0.5 (target <= 0.15).",
-        "",
-        "| recording | " + " | ".join(names) + " |",
-        "|---|" + "---|" * len(names),
-    ]
-    for key in checks[names[0]]["real_like"]:
-        lines.append(
-            f"| {key} | " + " | ".join(f"{checks[n]['real_like'][key]['w<0.5']:.3f}" for n in names) + " |"
-        )
+        lambda c: f"{c['w<0.5']:.3f}",
+    ),
+)
+"""The tables of the checks section: (section of a check's results, row header, caption, cell format)."""
+
+
+def check_table(
+    checks: dict, names: list[str], section: str, header: str, caption: str, cell: Callable[[dict], str]
+) -> list[str]:
+    """A captioned table of one section of ``checks``: a row per entry, a column per check run ``names``."""
+    lines = [caption, "", f"| {header} | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key in checks[names[0]][section]:
+        lines.append(f"| {key} | " + " | ".join(cell(checks[n][section][key]) for n in names) + " |")
+    return lines
+
+
+def checks_lines(checks: dict) -> list[str]:
+    """The report's "Checks without training" section (empty without checks)."""
+    if not checks:
+        return []
+    names = [k for k in checks if k != "seconds"]
+    lines = ["## Checks without training"]
+    for table in CHECK_TABLES:
+        lines += ["", *check_table(checks, names, *table)]
     return lines + [""]
 
 

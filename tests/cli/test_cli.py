@@ -422,22 +422,22 @@ def test_every_option_of_the_old_cli_keeps_its_name_and_paper_default():
 
 
 @pytest.mark.parametrize(
-    ("args", "option"),
+    ("option", "value"),
     [
-        (["--bins", "0"], "--bins"),
-        (["--tukey-c", "inf"], "--tukey-c"),
-        (["--phase-steps", "0"], "--phase-steps"),
-        (["--phase-pairs", "0"], "--phase-pairs"),
-        (["--phase-hidden", "0"], "--phase-hidden"),
-        (["--phase-lr", "1e6"], "--phase-lr"),
-        (["--seed", "-1"], "--seed"),
-        (["--seed", str(2**70)], "--seed"),
-        (["--kappa", "1"], "--kappa"),
-        (["--preset", "nope"], "--preset"),
+        ("--bins", "0"),
+        ("--tukey-c", "inf"),
+        ("--phase-steps", "0"),
+        ("--phase-pairs", "0"),
+        ("--phase-hidden", "0"),
+        ("--phase-lr", "1e6"),
+        ("--seed", "-1"),
+        ("--seed", str(2**70)),
+        ("--kappa", "1"),
+        ("--preset", "nope"),
     ],
 )
-def test_degenerate_option_values_are_refused_naming_the_option(base_in, tmp_path, capsys, args, option):
-    assert run_cli([base_in, tmp_path / "out", *args, "--quiet"]) != 0
+def test_degenerate_option_values_are_refused_naming_the_option(base_in, tmp_path, capsys, option, value):
+    assert run_cli([base_in, tmp_path / "out", option, value, "--quiet"]) != 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and option in err, err
     assert not (tmp_path / "out").exists()

@@ -524,6 +524,11 @@ def episode_rows(fn) -> callable:
     return edit_episode_table(lambda t: t.take(pa.array(fn(t.num_rows), pa.int64())))
 
 
+def copy_first_data_file(rel: str) -> callable:
+    """Write the bytes of the first data file again at ``rel`` (a path inside the dataset)."""
+    return lambda root: (root / rel).write_bytes(data_files(root)[0].read_bytes())
+
+
 def add_empty_data_file(root) -> None:
     (root / "data/chunk-009").mkdir()
     pq.write_table(pq.read_table(data_files(root)[0]).slice(0, 0), root / "data/chunk-009/file-000.parquet")
@@ -750,9 +755,7 @@ def v30_table_cases() -> list[Case]:
         ),
         Case(
             "data-file-copied",
-            lambda root: (root / "data/chunk-000/file-099.parquet").write_bytes(
-                data_files(root)[0].read_bytes()
-            ),
+            copy_first_data_file("data/chunk-000/file-099.parquet"),
             "refuse",
             "frames with frame_index",
         ),
@@ -939,9 +942,7 @@ def v21_cases() -> list[Case]:
         Case("data-file-missing", lambda root: data_files(root)[1].unlink(), "refuse", "is missing"),
         Case(
             "data-file-orphan",
-            lambda root: (root / "data/chunk-000/episode_000009.parquet").write_bytes(
-                data_files(root)[0].read_bytes()
-            ),
+            copy_first_data_file("data/chunk-000/episode_000009.parquet"),
             "refuse",
             "is not listed",
         ),

@@ -32,6 +32,18 @@ from pacer_curate.schema import LOW_TRUST, WEIGHT, column_to_numpy
 
 PACER = SampleWeightingConfig(type="pacer")
 CHUNK = 4
+TINY_ACT = {
+    "chunk_size": CHUNK,
+    "n_action_steps": CHUNK,
+    "dim_model": 16,
+    "n_heads": 2,
+    "dim_feedforward": 32,
+    "n_encoder_layers": 1,
+    "n_decoder_layers": 1,
+    "n_vae_encoder_layers": 1,
+    "latent_dim": 4,
+}
+"""The sizes of the tiny ACT of these tests, in process and as `lerobot-train --policy.*` arguments."""
 
 
 @pytest.fixture(scope="module")
@@ -59,27 +71,24 @@ def make_weighter(root, policy=None, config: SampleWeightingConfig = PACER):
     )
 
 
+def tiny_config(config_class, input_features: dict[str, PolicyFeature], **options):
+    """A CPU config of `config_class` for `input_features` and a 2-D action, without a pretrained backbone."""
+    return config_class(
+        input_features=input_features,
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
+        device="cpu",
+        push_to_hub=False,
+        pretrained_backbone_weights=None,
+        **options,
+    )
+
+
 def tiny_act(**overrides):
     from lerobot.policies.act import ACTConfig, ACTPolicy
 
     vec = PolicyFeature(type=FeatureType.STATE, shape=(2,))
-    config = ACTConfig(
-        input_features={OBS_STATE: vec, OBS_ENV_STATE: PolicyFeature(type=FeatureType.ENV, shape=(2,))},
-        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
-        device="cpu",
-        push_to_hub=False,
-        chunk_size=CHUNK,
-        n_action_steps=CHUNK,
-        dim_model=16,
-        n_heads=2,
-        dim_feedforward=32,
-        n_encoder_layers=1,
-        n_decoder_layers=1,
-        n_vae_encoder_layers=1,
-        latent_dim=4,
-        pretrained_backbone_weights=None,
-        **overrides,
-    )
+    env = PolicyFeature(type=FeatureType.ENV, shape=(2,))
+    config = tiny_config(ACTConfig, {OBS_STATE: vec, OBS_ENV_STATE: env}, **(TINY_ACT | overrides))
     torch.manual_seed(0)
     return ACTPolicy(config)
 
@@ -239,19 +248,16 @@ def test_diffusion_per_sample_losses_average_exactly_to_diffusions_own_loss(sepa
 
     n_obs, horizon, batch_size = 2, 8, 5
     image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, 32, 32))
-    config = DiffusionConfig(
-        input_features={
+    config = tiny_config(
+        DiffusionConfig,
+        {
             OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(2,)),
             "observation.images.a": image,
             "observation.images.b": image,
         },
-        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,))},
-        device="cpu",
-        push_to_hub=False,
         n_obs_steps=n_obs,
         horizon=horizon,
         n_action_steps=4,
-        pretrained_backbone_weights=None,
         use_group_norm=True,
         spatial_softmax_num_keypoints=4,
         use_separate_rgb_encoder_per_camera=separate_encoders,
@@ -303,15 +309,7 @@ def test_lerobot_train_act_with_pacer_sample_weighting_logs_the_weight_statistic
     )
     argv = [a for a in argv if not a.startswith("--batch_size")] + [
         "--batch_size=4",
-        "--policy.chunk_size=4",
-        "--policy.n_action_steps=4",
-        "--policy.dim_model=16",
-        "--policy.n_heads=2",
-        "--policy.dim_feedforward=32",
-        "--policy.n_encoder_layers=1",
-        "--policy.n_decoder_layers=1",
-        "--policy.n_vae_encoder_layers=1",
-        "--policy.latent_dim=4",
+        *(f"--policy.{name}={value}" for name, value in TINY_ACT.items()),
         "--policy.pretrained_backbone_weights=null",
     ]
     result = lerobot_train(*argv)

@@ -75,8 +75,35 @@ def reduce_loss(per_sample: Tensor, info: dict, reduction: str) -> tuple[Tensor,
     return per_sample.mean(), info
 
 
+class PolicyConstruction:
+    """What every policy here does on construction (a mixin, listed before `PreTrainedPolicy`).
+
+    Check the config's vector features, refuse a dataset whose `action` holds the repaired targets
+    (`--replace-action`) unless the policy trains on those targets anyway, then `build_modules`.
+    """
+
+    def __init__(self, config: Any, dataset_meta: Any = None, dataset_stats: Any = None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        if not self.trains_on_repaired_targets:
+            reject_replaced_action(dataset_meta, config.type)
+        self.build_modules(config, dataset_meta, dataset_stats)
+
+    def build_modules(self, config: Any, dataset_meta: Any, dataset_stats: Any) -> None:
+        """Create the networks (and whatever else the policy keeps) from the checked `config`."""
+        raise NotImplementedError
+
+    @property
+    def trains_on_repaired_targets(self) -> bool:
+        """False for the baselines, which must see the executed actions."""
+        return False
+
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+
 # --- the weighted-Huber MLP family -----------------------------------------------------------------------
-class WeightedMlpPolicy(PreTrainedPolicy):
+class WeightedMlpPolicy(PolicyConstruction, PreTrainedPolicy):
     """f(x) = MLP(normalised state) -> normalised action; loss (1/B) sum_i w_i Huber(f(x_i) - y_i).
 
     Subclasses only say where the per-frame weights and targets come from (`frame_labels`).
@@ -85,14 +112,9 @@ class WeightedMlpPolicy(PreTrainedPolicy):
     config_class = PacerMlpConfig
     name = "pacer_mlp"
 
-    def __init__(self, config: PacerMlpConfig, dataset_meta: Any = None, dataset_stats: Any = None, **kwargs):
-        super().__init__(config)
-        config.validate_features()
-        self.config = config
+    def build_modules(self, config: PacerMlpConfig, dataset_meta: Any, dataset_stats: Any) -> None:
         self.net = make_mlp(config.state_dim, config.action_dim, config.hidden_dim, config.n_hidden_layers)
         self.labels: FrameLabels | None = None
-        if not self.trains_on_repaired_targets:
-            reject_replaced_action(dataset_meta, config.type)
         if dataset_meta is not None:
             index, weight, target = self.frame_labels(dataset_meta, dataset_stats)
             if weight is not None or target is not None:
@@ -107,15 +129,7 @@ class WeightedMlpPolicy(PreTrainedPolicy):
     def needs_labels(self) -> bool:
         return False
 
-    @property
-    def trains_on_repaired_targets(self) -> bool:
-        """False for the baselines, which must see the executed actions."""
-        return False
-
     # --- LeRobot policy API ----------------------------------------------------------------------------
-    def get_optim_params(self) -> dict:
-        return self.parameters()
-
     def reset(self) -> None:
         """Stateless policy: nothing to clear."""
 
@@ -254,25 +268,18 @@ class PacerWbcPolicy(WeightedMlpPolicy):
 
 
 # --- BC-RNN --------------------------------------------------------------------------------------------
-class PacerBcrnnPolicy(PreTrainedPolicy):
+class PacerBcrnnPolicy(PolicyConstruction, PreTrainedPolicy):
     """a_t = head(GRU(x_1..x_t)); trained on windows of `sequence_length` frames from a zero state."""
 
     config_class = PacerBcrnnConfig
     name = "pacer_bcrnn"
 
-    def __init__(self, config: PacerBcrnnConfig, dataset_meta: Any = None, **kwargs):
-        super().__init__(config)
-        config.validate_features()
-        reject_replaced_action(dataset_meta, config.type)
-        self.config = config
+    def build_modules(self, config: PacerBcrnnConfig, dataset_meta: Any, dataset_stats: Any) -> None:
         self.gru = nn.GRU(
             config.state_dim, config.rnn_hidden_dim, num_layers=config.rnn_num_layers, batch_first=True
         )
         self.head = nn.Linear(config.rnn_hidden_dim, config.action_dim)
         self._hidden: Tensor | None = None
-
-    def get_optim_params(self) -> dict:
-        return self.parameters()
 
     def reset(self) -> None:
         """Clear the recurrent state (call at every episode start)."""
@@ -339,16 +346,13 @@ def mixture_log_likelihood(
     return torch.logsumexp(F.log_softmax(logits, dim=-1) + log_n, dim=-1)
 
 
-class PacerIleedPolicy(PreTrainedPolicy):
+class PacerIleedPolicy(PolicyConstruction, PreTrainedPolicy):
     """Backbone -> {pi(s), mu(s), sigma(s)}; rho(s, i) = sigmoid(<f_phi(s), omega_i>) in [rho_min, 1]."""
 
     config_class = PacerIleedConfig
     name = "pacer_ileed"
 
-    def __init__(self, config: PacerIleedConfig, dataset_meta: Any = None, **kwargs):
-        super().__init__(config)
-        config.validate_features()
-        reject_replaced_action(dataset_meta, config.type)
+    def build_modules(self, config: PacerIleedConfig, dataset_meta: Any, dataset_stats: Any) -> None:
         if dataset_meta is not None:
             if config.num_demos is None:
                 config.num_demos = int(dataset_meta.total_episodes)
@@ -363,7 +367,6 @@ class PacerIleedPolicy(PreTrainedPolicy):
                 "pacer_ileed needs the number of demonstrations: build it with the dataset "
                 "(make_policy(cfg, ds_meta=...)) or set --policy.num_demos"
             )
-        self.config = config
         h, m, d_a, k = config.hidden_dim, config.n_components, config.action_dim, config.embed_dim
         self.backbone = nn.Sequential(make_mlp(config.state_dim, h, h, config.n_hidden_layers - 1), nn.ReLU())
         self.logits_head = nn.Linear(h, m)
@@ -393,9 +396,6 @@ class PacerIleedPolicy(PreTrainedPolicy):
         return int(self.train_step) < self.config.warmup_steps
 
     # --- LeRobot policy API ------------------------------------------------------------------------------
-    def get_optim_params(self) -> dict:
-        return self.parameters()
-
     def reset(self) -> None:
         """Stateless policy: nothing to clear."""
 

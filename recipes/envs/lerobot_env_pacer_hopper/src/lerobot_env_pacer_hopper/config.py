@@ -14,6 +14,8 @@ from .env import GYM_ID, register
 from .perturbation import PerturbationSpec
 
 SETTINGS = ("clean", "perturbed")
+PAPER_PERTURBATION = PerturbationSpec()
+"""The test-time perturbation of the paper's "perturbed" setting: the defaults of the `perturb_*` options."""
 
 
 @EnvConfig.register_subclass("pacer_hopper")
@@ -31,12 +33,12 @@ class PacerHopperEnvConfig(EnvConfig):
     fps: int = 125
     episode_length: int = 1000
     setting: str = "clean"
-    perturb_rate: float = 4.0
-    perturb_min_len: int = 10
-    perturb_max_len: int = 25
-    perturb_magnitude_lo: float = 0.5
-    perturb_magnitude_hi: float = 1.0
-    perturb_max_joints: int = 2
+    perturb_rate: float = PAPER_PERTURBATION.rate
+    perturb_min_len: int = PAPER_PERTURBATION.min_len
+    perturb_max_len: int = PAPER_PERTURBATION.max_len
+    perturb_magnitude_lo: float = PAPER_PERTURBATION.magnitude[0]
+    perturb_magnitude_hi: float = PAPER_PERTURBATION.magnitude[1]
+    perturb_max_joints: int = PAPER_PERTURBATION.max_joints
     render_size: int = 96
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
