@@ -34,3 +34,15 @@ def test_env_type_pacer_wipe_is_registered_and_builds_a_vector_env(tmp_path) -> 
     vec.close()
     lines = (tmp_path / "m.jsonl").read_text().splitlines()
     assert len(lines) == 1 and '"rmse"' in lines[0]
+
+
+def test_env_arc_fraction_reaches_the_env() -> None:
+    """`lerobot-eval --env.type=pacer_wipe --env.arc_fraction=1.0` rolls out the full circle."""
+    import lerobot_env_pacer_wipe  # noqa: F401
+    from lerobot.envs.factory import make_env, make_env_config
+
+    for arc in (None, 1.0):
+        kwargs = {"episode_length": 2} if arc is None else {"episode_length": 2, "arc_fraction": arc}
+        vec = make_env(make_env_config("pacer_wipe", **kwargs), n_envs=1)["pacer_wipe"][0]
+        assert vec.envs[0].unwrapped.circle.arc_fraction == (0.9 if arc is None else arc)
+        vec.close()
