@@ -2,14 +2,17 @@
 
     python -m benchmarks.scale                 # the full grid (10k to 1M frames), writes docs/performance.md
     python -m benchmarks.scale --quick --out X # a smoke test in seconds (add --no-e2e to skip LeRobot I/O)
-    python -m benchmarks.scale --case e2e:1000:1000:14   # one case (kind:demos:frames_per_demo:dims)
+    python -m benchmarks.scale --case e2e:1000:1000:14:default   # one case (kind:demos:frames:dims:config)
+    python -m benchmarks.scale --config default        # only the cases of one configuration
 
 Each case runs in a fresh subprocess so that its peak RSS (``resource.getrusage(...).ru_maxrss``) is its
-own. ``arrays`` cases curate synthetic arrays with :func:`pacer_curate.pipeline.curate` (the
-paper preset: learned phase, 96 bins) and, where asked, rerun the ribbon, trust and repair stages with a
-naive per-demo leave-one-out loop on the same arrays, checking that its weights are identical. ``e2e`` cases
-write a LeRobot v3.0 dataset (parquet in the v3.0 layout, written directly) and time
-:func:`pacer_curate.curate_dataset` on it: read, curate, write.
+own. Every case names its configuration: ``paper`` (``CurationConfig.from_preset('paper')``, the paper's
+math: learned phase, 96 bins, z = r / MAD, the phase-only LOO anchor) or ``default`` (``CurationConfig()``,
+the project's default: the state-conditioned consensus of :mod:`pacer_curate.consensus`). ``arrays`` cases
+curate synthetic arrays with :func:`pacer_curate.pipeline.curate` and, where asked (paper only), rerun the
+ribbon, trust and repair stages with a naive per-demo leave-one-out loop on the same arrays, checking that
+its weights are identical. ``e2e`` cases write a LeRobot v3.0 dataset (parquet in the v3.0 layout, written
+directly) and time :func:`pacer_curate.curate_dataset` on it: read, curate, write.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "performance.md"
+RAW = ROOT / "benchmarks" / "results" / "scale.json"
+"""The measurements behind DOC (``--render-only`` renders DOC from them again)."""
 FPS = 30
 
 
@@ -40,6 +45,7 @@ class Case:
     frames: int  # per demo
     dims: int
     naive: bool = False
+    config: str = "paper"  # a preset of pacer_curate.config.PRESETS: "paper" or "default"
 
     @property
     def total(self) -> int:
@@ -47,7 +53,7 @@ class Case:
 
     @property
     def label(self) -> str:
-        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}"
+        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}"
 
 
 FULL = [
@@ -64,8 +70,28 @@ FULL = [
     Case("e2e", 1000, 100, 14),
     Case("e2e", 1000, 1000, 14),
     Case("e2e", 5000, 200, 14),
+    Case("e2e", 200, 180, 14),
+    Case("arrays", 1000, 100, 14, config="default"),
+    Case("arrays", 1000, 1000, 14, config="default"),
+    Case("arrays", 5000, 200, 14, config="default"),
+    Case("e2e", 200, 180, 14, config="default"),
+    Case("e2e", 1000, 1000, 14, config="default"),
+    Case("e2e", 5000, 200, 14, config="default"),
 ]
-QUICK = [Case("arrays", 20, 40, 3, naive=True), Case("e2e", 20, 40, 3)]
+QUICK = [
+    Case("arrays", 20, 40, 3, naive=True),
+    Case("arrays", 20, 40, 3, config="default"),
+    Case("e2e", 20, 40, 3),
+]
+CONFIGS = {
+    "paper": "`CurationConfig.from_preset('paper')`, the paper's math: learned phase, 96 bins, z = r / MAD, "
+    "the phase-only LOO anchor whose statistics `pacer_curate.trust` computes",
+    "default": "`CurationConfig()`, the project's default: phase `auto` (the learned phase when its quality "
+    "report is ok), 96 bins, the state-conditioned anchor of `pacer_curate.consensus` aligned on the "
+    "nearest frames of at most 32 other demos (`align='nearest'`, `align_max_demos=32`), the demo's own "
+    "pace and trend (41 frames), evidence pooled over 5 frames, centred z with a dead zone of 2",
+}
+"""The configurations the cases name (``Case.config``), as the doc describes them."""
 
 
 # ------------------------------------------------------------------------------------------------ data
@@ -230,16 +256,13 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
-def _config(quick: bool):
-    """The paper's method (Sec. 3.2-3.5): the ``paper`` preset where presets exist (learned phase, 96 bins,
-    z = r / MAD, the phase-only LOO anchor), else the defaults that were the paper's; ``quick``: 12 bins and
-    the time phase (no torch)."""
-    from pacer_curate.config import CurationConfig, PhaseConfig
+def _config(quick: bool, name: str = "paper"):
+    """The case's configuration: the preset ``name`` (:data:`CONFIGS`); ``quick``: 12 bins and the time
+    phase (no torch)."""
+    from pacer_curate.config import CurationConfig
 
-    if hasattr(CurationConfig, "from_preset"):
-        quick_overrides = {"bins": 12, "phase": {"method": "time"}} if quick else {}
-        return CurationConfig.from_preset("paper", **quick_overrides)
-    return CurationConfig(bins=12, phase=PhaseConfig(method="time")) if quick else CurationConfig()
+    quick_overrides = {"bins": 12, "phase": {"method": "time"}} if quick else {}
+    return CurationConfig.from_preset(name, **quick_overrides)
 
 
 def _imports(quick: bool, lerobot: bool) -> float:
@@ -282,7 +305,7 @@ def run_arrays(case: Case, quick: bool) -> dict:
     imports = _imports(quick, lerobot=False)
     base = _peak_rss_mb()
     data = make_arrays(case.demos, case.frames, case.dims)
-    cfg = _config(quick)
+    cfg = _config(quick, case.config)
     formed = _count_exact_residuals()
     t0 = time.perf_counter()
     res = pipeline.curate(data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"])
@@ -332,11 +355,12 @@ TRACED = {
         "estimate_phase_report",
         "estimate_phase",
         "compute_ribbon",
-        "loo_statistics",
+        "curate_consensus",
         "choose_tangent",
-        "pseudo_labels",
+        "_repair",
         "ema_smooth",
     ],
+    "pacer_curate.trust": ["loo_statistics"],
 }
 """Functions whose RSS before / peak during / after an end-to-end run records (the memory table)."""
 
@@ -378,7 +402,9 @@ def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
     base = _peak_rss_mb()
     memory = _trace_memory()
     t0 = time.perf_counter()
-    report = pacer_curate.curate_dataset(data_dir / "in", data_dir / "out", _config(quick), overwrite=True)
+    report = pacer_curate.curate_dataset(
+        data_dir / "in", data_dir / "out", _config(quick, case.config), overwrite=True
+    )
     total = time.perf_counter() - t0
     record = getattr(report, "record", report)
     return dict(
@@ -435,29 +461,64 @@ def _fmt_s(x: float) -> str:
     return f"{x:.2f}" if x < 10 else f"{x:.1f}"
 
 
-def render(results: list[tuple[Case, dict]], command: str, machine: str, quick: bool) -> str:
+def _rows(results: list[tuple[Case, dict]], kind: str):
+    """(case, result, stage timings) of the cases of one kind, in run order."""
+    return [(case, r, r["timings"]) for case, r in results if case.kind == kind]
+
+
+def _header(*columns: str, text: int = 1) -> list[str]:
+    """A markdown table header: the first ``text`` columns left-aligned, the others right-aligned."""
+    marks = ["---"] * text + ["---:"] * (len(columns) - text)
+    return ["| " + " | ".join(columns) + " |", "|" + "|".join(marks) + "|"]
+
+
+def _size(case: Case, r: dict) -> str:
+    """The cells shared by both tables: config, frames, demos x frames, dims."""
+    return f"| {case.config} | {case.total:,} | {case.demos} x {case.frames} | {case.dims} "
+
+
+def _speed(case: Case, r: dict) -> str:
+    """frames/s and peak RSS (imports' share)."""
+    return f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
+
+
+def render(
+    results: list[tuple[Case, dict]],
+    command: str,
+    machine: str,
+    quick: bool,
+    load: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+) -> str:
     """The markdown of docs/performance.md from the measured cases (static sections included)."""
     when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    loaded = " The box is shared, so times are upper bounds."
+    if load:
+        before, after = (", ".join(f"{x:.2f}" for x in avg) for avg in load)
+        loaded = (
+            f" Load average (1, 5, 15 min) {before} before the run and {after} after it, on "
+            f"{os.cpu_count()} cores: other jobs shared the box, so times are upper bounds."
+        )
     head = (
         f"All figures on this page: `{command}` on {machine}, {when}"
         f"{' (--quick smoke test, not a measurement)' if quick else ''}. Each case ran in a fresh "
         "subprocess; peak RSS is that process's `ru_maxrss` (the imports' share in brackets: Python, numpy, "
-        "torch for the learned phase, LeRobot for the I/O). The box is shared, so times are upper bounds."
+        f"torch for the learned phase, LeRobot for the I/O).{loaded}"
     )
-    lines = ["# Performance and scale", "", head, "", "## Engine on arrays", ""]
+    configs = sorted({case.config for case, _ in results}, key=list(CONFIGS).index)
+    lines = ["# Performance and scale", "", head, "", "Configurations (the `config` column):", ""]
+    lines += [f"* `{name}`: {CONFIGS[name]}." for name in configs]
+    lines += ["", "## Engine on arrays", ""]
     lines += [
-        "`pacer_curate.pipeline.curate` on synthetic arrays (one task; the paper's method, "
-        "`CurationConfig.from_preset('paper')`: learned phase, 96 bins, z = r / MAD, the phase-only LOO "
-        "anchor whose statistics `pacer_curate.trust` computes). Times in seconds.",
+        "`pacer_curate.pipeline.curate` on synthetic arrays (one task). Times in seconds; for `default`, "
+        "`trust` includes the consensus of `pacer_curate.consensus`.",
         "",
-        "| frames | demos x frames | dims | phase | ribbon | trust | repair | total | frames/s | peak RSS MB "
-        "| exact residuals formed | naive ribbon+trust+repair | speed-up | weights identical |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|",
-    ]
-    for case, r in results:
-        if case.kind != "arrays":
-            continue
-        t = r["timings"]
+        *_header(
+            "config", "frames", "demos x frames", "dims", "phase", "ribbon", "trust", "repair", "total",
+            "frames/s", "peak RSS MB", "exact residuals formed", "naive ribbon+trust+repair", "speed-up",
+            "weights identical",
+        ),
+    ]  # fmt: skip
+    for case, r, t in _rows(results, "arrays"):
         naive = r.get("naive")
         fast = _stage(t, "ribbon", "trust", "repair")
         cells = ["", "", "n/a"]
@@ -466,19 +527,19 @@ def render(results: list[tuple[Case, dict]], command: str, machine: str, quick: 
             ok = naive["called"] and naive["weights_identical"] and naive["targets_identical"]
             cells = [_fmt_s(slow), f"{slow / fast:.0f}x", "yes" if ok else "**NO**"]
         lines.append(
-            f"| {case.total:,} | {case.demos} x {case.frames} | {case.dims} | {_fmt_s(t['phase'])} "
-            f"| {_fmt_s(t['ribbon'])} | {_fmt_s(t['trust'])} | {_fmt_s(t['repair'])} | {_fmt_s(r['total'])} "
-            f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
-            f"| {100 * r.get('exact_share', float('nan')):.1f}% | " + " | ".join(cells) + " |"
-        )
+            _size(case, r) + f"| {_fmt_s(t['phase'])} | {_fmt_s(t['ribbon'])} | {_fmt_s(t['trust'])} "
+            f"| {_fmt_s(t['repair'])} | {_fmt_s(r['total'])} " + _speed(case, r)
+            + f"| {100 * r.get('exact_share', float('nan')):.1f}% | " + " | ".join(cells) + " |"
+        )  # fmt: skip
     lines += [
         "",
         "The naive reference reruns the same pipeline on the same arrays with the per-demo loop "
         "(`benchmarks.scale.naive_loo_statistics`: mask the demo out of its bin, `np.median`, "
         "`np.linalg.norm`, `np.median` again) in place of `pacer_curate.trust.loo_statistics`; "
         "'identical' means `np.array_equal` on every weight and target. 'Exact residuals formed' is the "
-        "share of the demos x frames pairs (summed over bins) whose LOO residual ||a_ju - alpha^(-i)|| the "
-        "kernel computes; the rest are only counted (see below).",
+        "share of the demos x frames pairs (summed over bins) whose LOO residual the kernel computes "
+        "(for `default`, of the 1-D residual spreads of the consensus); the rest are only counted (see "
+        "below).",
         "",
         "## End to end: LeRobot dataset in, curated LeRobot dataset out",
         "",
@@ -486,46 +547,44 @@ def render(results: list[tuple[Case, dict]], command: str, machine: str, quick: 
         "no video), written with `benchmarks.scale.write_dataset`; `read` includes the checks, `write` the "
         "data files, per-episode and global stats and metadata. Times in seconds.",
         "",
-        "| frames | demos x frames | dims | read | phase | ribbon | trust | repair | write | total "
-        "| frames/s | peak RSS MB | imports (not in total) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for case, r in results:
-        if case.kind != "e2e":
-            continue
-        t = r["timings"]
+        *_header(
+            "config", "frames", "demos x frames", "dims", "read", "phase", "ribbon", "trust", "repair",
+            "write", "total", "frames/s", "peak RSS MB", "imports (not in total)",
+        ),
+    ]  # fmt: skip
+    for case, r, t in _rows(results, "e2e"):
+        stages = ("read", "phase", "ribbon", "trust", "repair", "write")
         lines.append(
-            f"| {case.total:,} | {case.demos} x {case.frames} | {case.dims} | {_fmt_s(t.get('read', 0))} "
-            f"| {_fmt_s(t.get('phase', 0))} | {_fmt_s(t.get('ribbon', 0))} | {_fmt_s(t.get('trust', 0))} "
-            f"| {_fmt_s(t.get('repair', 0))} | {_fmt_s(t.get('write', 0))} | {_fmt_s(r['total'])} "
-            f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
-            f"| {_fmt_s(r.get('imports', 0))} |"
-        )
+            _size(case, r) + "".join(f"| {_fmt_s(t.get(k, 0))} " for k in stages)
+            + f"| {_fmt_s(r['total'])} " + _speed(case, r) + f"| {_fmt_s(r.get('imports', 0))} |"
+        )  # fmt: skip
     lines += [
         "",
         "`total` is the `curate_dataset` call (it includes the input fingerprint and the run record, which "
         "the stage columns do not); `imports` is the one-off import of torch, LeRobot, datasets and "
         "scikit-learn that a fresh `pacer-curate` process pays on top.",
     ]
-    lines += memory_table(results)
+    for name in configs:
+        lines += memory_table(results, name)
     lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", STATIC]
     return "\n".join(lines) + "\n"
 
 
-def memory_table(results: list[tuple[Case, dict]]) -> list[str]:
-    """RSS by stage of the largest end-to-end case (the stage functions' RSS before, peak, after)."""
-    e2e = [(c, r) for c, r in results if c.kind == "e2e" and r.get("memory")]
+def memory_table(results: list[tuple[Case, dict]], config: str = "paper") -> list[str]:
+    """RSS by stage of the largest end-to-end case of ``config`` (the stage functions' RSS before, after,
+    and the process's peak so far)."""
+    e2e = [(c, r) for c, r in results if c.kind == "e2e" and c.config == config and r.get("memory")]
     if not e2e:
         return []
     case, r = max(e2e, key=lambda cr: (cr[0].total, cr[0].demos))
     lines = [
         "",
-        f"RSS by stage, end to end at {case.total:,} frames ({case.demos} x {case.frames}, {case.dims}-D), "
-        f"MB (after the imports: {r['rss_imports_mb']:,.0f}); the peak is the process's high-water mark at "
-        "the end of the stage:",
+        f"RSS by stage, end to end at {case.total:,} frames ({case.demos} x {case.frames}, {case.dims}-D, "
+        f"`{config}`), MB (after the imports: {r['rss_imports_mb']:,.0f}); the peak is the process's "
+        "high-water mark at the end of the stage; a row per call, in the order the calls end (the calls "
+        "inside `curate_consensus` come before it):",
         "",
-        "| stage | RSS before | RSS after | peak so far |",
-        "|---|---:|---:|---:|",
+        *_header("stage", "RSS before", "RSS after", "peak so far"),
     ]
     for row in r["memory"]:
         before, after, peak = (f"{row[k]:,.0f}" for k in ("before", "after", "peak"))
@@ -533,16 +592,22 @@ def memory_table(results: list[tuple[Case, dict]]) -> list[str]:
     return lines
 
 
-def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, dims: int) -> dict | None:
+def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, dims: int, config: str):
     for case, r in results:
-        if (case.kind, case.demos, case.frames, case.dims) == (kind, demos, frames, dims):
+        if (case.kind, case.demos, case.frames, case.dims, case.config) == (
+            kind,
+            demos,
+            frames,
+            dims,
+            config,
+        ):
             return r
     return None
 
 
 def targets(results: list[tuple[Case, dict]]) -> list[str]:
     out = []
-    r = _find(results, "arrays", 1000, 100, 14)
+    r = _find(results, "arrays", 1000, 100, 14, "paper")
     if r and r.get("naive"):
         fast = _stage(r["timings"], "ribbon", "trust", "repair")
         slow = _stage(r["naive"]["timings"], "ribbon", "trust", "repair")
@@ -550,28 +615,29 @@ def targets(results: list[tuple[Case, dict]]) -> list[str]:
         met = slow / fast >= 20 and same
         out.append(
             f"- ribbon+trust+repair >= 20x faster than the naive per-demo reference at 100k frames from 1000 "
-            f"demos, identical weights: **{'met' if met else 'not met'}** ({slow / fast:.0f}x, "
+            f"demos, identical weights (`paper`): **{'met' if met else 'not met'}** ({slow / fast:.0f}x, "
             f"{fast:.2f} s vs {slow:.1f} s, weights {'identical' if same else 'DIFFERENT'})."
         )
-    for demos, frames in [(1000, 1000), (5000, 200)]:
-        r = _find(results, "e2e", demos, frames, 14)
-        if r:
-            met = r["total"] < 60
-            fresh = r["total"] + r.get("imports", 0.0)
+    for config in CONFIGS:
+        for demos, frames, limit in [(1000, 1000, 60), (5000, 200, 60), (200, 180, 4)]:
+            r = _find(results, "e2e", demos, frames, 14, config)
+            if r:
+                met = r["total"] < limit
+                fresh = r["total"] + r.get("imports", 0.0)
+                out.append(
+                    f"- {demos * frames:,} frames ({demos} demos x {frames} frames, 14-D, `{config}`) end to "
+                    f"end under {limit} s: **{'met' if met else 'not met'}** for the `curate_dataset` call "
+                    f"({r['total']:.1f} s); a fresh process adds its one-off imports, {fresh:.1f} s in all "
+                    f"({'under' if fresh < limit else 'over'} {limit} s)."
+                )
+        big = [r for c, r in results if c.total >= 1_000_000 and c.kind == "e2e" and c.config == config]
+        if big:
+            worst = max(r["rss_mb"] for r in big)
+            met = worst <= 1536
             out.append(
-                f"- 1M frames ({demos} demos x {frames} frames, 14-D) end to end under 60 s: "
-                f"**{'met' if met else 'not met'}** for the `curate_dataset` call ({r['total']:.1f} s); a "
-                f"fresh process adds its one-off imports, {fresh:.1f} s in all "
-                f"({'under' if fresh < 60 else 'over'} 60 s)."
+                f"- peak RSS at 1M frames <= 1.5 GB (end to end, imports included, `{config}`): "
+                f"**{'met' if met else 'not met'}** (worst {worst:,.0f} MB; see 'Where the memory goes')."
             )
-    big = [(c, r) for c, r in results if c.total >= 1_000_000 and c.kind == "e2e"]
-    if big:
-        worst = max(r["rss_mb"] for _, r in big)
-        met = worst <= 1536
-        out.append(
-            f"- peak RSS at 1M frames <= 1.5 GB (end to end, imports included): "
-            f"**{'met' if met else 'not met'}** (worst {worst:,.0f} MB; see 'Where the memory goes')."
-        )
     return out or ["- (no acceptance case in this run)"]
 
 
@@ -596,25 +662,31 @@ bin per demo:
 
 ## Where the memory goes
 
-One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage table above:
+One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage tables above:
 
 * **imports** (before any data): torch (~500 MB resident once imported, needed by the learned phase and
   by LeRobot's I/O modules), LeRobot, datasets, pandas, scikit-learn. This floor alone is more than half of
   a 1.5 GB budget; it is not data.
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
   and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
-* **phase** (`phase.estimate_phase_report`, another module): its phase-quality report adds a transient
-  peak on top.
-* **the group stage of `pacer_curate.pipeline`** (the lead's file) holds, per frame, `work` (action /
-  pace), `stats.anchor`, the per-frame ribbon `direction`, the `anchor` fallback (`np.where`), `target`
-  and the temporaries of `choose_tangent` (`np.diff(state)` and masked copies), `pseudo_labels` (y1,
-  parallel, y2) and `ema_smooth` (a copy): the process peak is reached here, in `pseudo_labels`. Gathering
-  `direction` and `beta` per bin instead of per frame, masking `choose_tangent`'s differences in place,
-  and working in place in `pseudo_labels` would remove most of these (N, d) float64 temporaries.
-* **trust** (`pacer_curate.trust`, this work): the (N, d) anchor of `LooStats` plus O(n_b d) per bin and
+* **phase** (`phase.estimate_phase_report`): the learned phase scores every frame with the MLP in one
+  batch (float32 activations, 1M x 64 per layer), the largest transient of a `paper` run;
+  `phase_quality.state_geometry` holds a standardised copy of the state.
+* **the group stage of `pacer_curate.pipeline`**: one task in frame order is curated on views of the
+  caller's arrays (no per-group copies), the action is used as is without `residual='pace'`, and the
+  repair (`pipeline._repair`, `repair.pseudo_labels`, `repair.choose_tangent`) runs in blocks of
+  `repair.BLOCK_ELEMENTS` (1M values) with in-place arithmetic: the per-frame ribbon direction and the
+  anchor fallback are gathered per block, so the repair adds the (N, d) target and a few 8 MB blocks (the
+  same floats as one vectorised pass). `ema_smooth` smooths the target in place.
+* **trust, `paper`** (`pacer_curate.trust`): the (N, d) anchor of `LooStats` plus O(n_b d) per bin and
   the candidate pairs, chunked at `_CHUNK_ELEMENTS` (4M elements, 32 MB) per block; no demos x frames x
   dims array, no per-demo copy of a bin.
-* **writing** (`dataset_io.write_curated`, this work): the arrow columns of the new features (float32) and
+* **trust, `default`** (`pacer_curate.consensus`): the phase-bin LOO statistics of the actions are
+  computed only if the consensus reads them (`pipeline._LazyStats`; `align='nearest'` forms its own
+  anchors), and the aligned statistics go in chunks of at most 4M (query, candidate) pairs; the
+  consensus holds a handful of (N, d) arrays (its anchors, the state and action deviations, the
+  differences the gain G is fitted on, the residual vectors) while it fits G and pools the evidence.
+* **writing** (`dataset_io.write_curated`): the arrow columns of the new features (float32) and
   per-episode stats from blocks of equal-length episodes (`_STATS_BLOCK`, 4M comparisons, instead of
   LeRobot's 5000-bin histogram per dimension and episode: the same floats, checked in
   `tests/engine/test_performance.py`); data files are written on up to 4 threads, byte-identical to
@@ -623,8 +695,9 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
 ## Beyond one machine: Ray
 
 `pacer_curate.ray_engine.curate_ray(state, action, episode_index, config, *, group=None, frame_index=None,
-address=None)` has the signature and result of `pacer_curate.pipeline.curate` (plus `progress` and
-`blocks`). Install the extra: `pip install 'pacer-curate[ray]'`.
+progress=False, address=None, blocks=None)` takes the arguments and gives the result of
+`pacer_curate.pipeline.curate` (plus `address` and `blocks`). Install the extra:
+`pip install 'pacer-curate[ray]'`.
 
 How the work divides:
 
@@ -670,9 +743,16 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.scale", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny cases, a smoke test in seconds")
     parser.add_argument("--no-e2e", action="store_true", help="skip the dataset read+write cases")
-    parser.add_argument("--case", action="append", default=[], help="kind:demos:frames:dims[:naive]")
+    parser.add_argument(
+        "--case", action="append", default=[], help="kind:demos:frames:dims[:paper|default][:naive]"
+    )
+    parser.add_argument("--config", choices=sorted(CONFIGS), default=None, help="only this configuration")
     parser.add_argument("--out", type=Path, default=None, help=f"markdown to write (default {DOC})")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per case")
+    parser.add_argument(
+        "--raw", type=Path, default=None, help=f"measurements as JSON (default with the doc: {RAW})"
+    )
+    parser.add_argument("--render-only", type=Path, default=None, help="render the doc from a --raw JSON")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--data", type=Path, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -680,14 +760,24 @@ def main(argv: list[str] | None = None) -> None:
         worker(Case(**json.loads(args.worker)), args.quick, args.data)
         return
 
+    if args.render_only:
+        raw = json.loads(args.render_only.read_text())
+        results = [(Case(**c), r) for c, r in raw["results"]]
+        text = render(results, raw["command"], raw["machine"], raw["quick"], raw["load"])
+        _write(text, args.out or DOC)
+        return
     cases = QUICK if args.quick else FULL
     if args.case:
         cases = []
         for spec in args.case:
-            kind, demos, frames, dims, *flag = spec.split(":")
-            cases.append(Case(kind, int(demos), int(frames), int(dims), naive=flag == ["naive"]))
+            kind, demos, frames, dims, *flags = spec.split(":")
+            config = next((f for f in flags if f in CONFIGS), "paper")
+            cases.append(Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config))
     if args.no_e2e:
         cases = [c for c in cases if c.kind != "e2e"]
+    if args.config:
+        cases = [c for c in cases if c.config == args.config]
+    load_before = os.getloadavg()
     sys.path.insert(0, str(ROOT))
     from recipes.machine import describe_machine
 
@@ -709,14 +799,25 @@ def main(argv: list[str] | None = None) -> None:
     command = "python -m benchmarks.scale" + (" " + " ".join(argv) if argv else "")
     if argv is None and len(sys.argv) > 1:
         command = "python -m benchmarks.scale " + " ".join(sys.argv[1:])
-    text = render(results, command, describe_machine(), args.quick)
+    load = (load_before, os.getloadavg())
+    machine = describe_machine()
+    text = render(results, command, machine, args.quick, load)
     out = args.out or (None if args.quick else DOC)
+    raw_path = args.raw or (RAW if out == DOC else None)
+    if raw_path:
+        raw = dict(command=command, machine=machine, quick=args.quick, load=load)
+        raw_path.parent.mkdir(parents=True, exist_ok=True)
+        raw_path.write_text(json.dumps({**raw, "results": [(asdict(c), r) for c, r in results]}, indent=1))
     if out is None:
         print(text)
     else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
-        print(f"wrote {out}")
+        _write(text, out)
+
+
+def _write(text: str, out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -79,20 +79,68 @@ def kendall_tau(values: np.ndarray, episode: np.ndarray, max_frames: int = MAX_T
     Time has no ties, so tau_b = sum_{t < t'} sign(v_t' - v_t) / sqrt(n0 (n0 - n_ties)) with n0 = n(n-1)/2.
     Episodes longer than ``max_frames`` use evenly spaced frames. A constant episode gets 0. (Not in the
     paper: it measures Sec. 3.2's monotonicity requirement.)
+
+    The sum is n0 - n_ties - 2 n_inversions, exact integers counted for all episodes of one sampled length
+    at once (:func:`_pair_counts`, O(n log n) per episode), so the floats are those of the pair-by-pair sum.
     """
     starts, lengths = episode_runs(episode)
     tau = np.full(len(starts), np.nan)
-    for k, (s, n) in enumerate(zip(starts, lengths, strict=True)):  # a loop over demos, not frames
-        if n < 2:
+    sampled = np.minimum(lengths, max_frames)
+    for n in np.unique(sampled[sampled >= 2]):  # a loop over sampled lengths, not over demos
+        ids = np.flatnonzero(sampled == n)
+        idx = np.linspace(0, lengths[ids] - 1, n, axis=1).round().astype(np.int64)
+        v = np.asarray(values[starts[ids, None] + idx], dtype=np.float64)
+        exact = np.isfinite(v).all(axis=1) & (idx[:, 1:] != idx[:, :-1]).all(axis=1)
+        for k in ids[~exact]:  # NaN (or repeated samples): pair by pair, as written above
+            tau[k] = _kendall_one(values, starts[k], lengths[k], max_frames)
+        ids, v = ids[exact], v[exact]
+        if not ids.size:
             continue
-        idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(np.int64))
-        v = np.asarray(values[s + idx], dtype=np.float64)
-        sign = np.sign(v[None, :] - v[:, None])
-        upper = np.triu(np.ones_like(sign, dtype=bool), 1)
-        n0 = upper.sum()
-        ties = np.count_nonzero((sign == 0) & upper)
-        tau[k] = float(sign[upper].sum() / np.sqrt(n0 * (n0 - ties))) if ties < n0 else 0.0
+        n0 = int(n) * (int(n) - 1) // 2
+        ties, inversions = _pair_counts(v)
+        s = (n0 - ties - 2 * inversions).astype(np.float64)
+        some = ties < n0
+        tau[ids] = np.where(some, s / np.sqrt(np.where(some, n0 * (n0 - ties), 1)), 0.0)
     return tau
+
+
+def _pair_counts(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of (rows, n) finite ``v``: pairs t < t' with v_t = v_t' (ties) and with v_t > v_t'
+    (inversions), exactly, by a bottom-up merge count vectorised over rows (log2 n levels)."""
+    rows, n = v.shape
+    order = np.argsort(v, axis=1, kind="stable")
+    ordered = np.take_along_axis(v, order, axis=1)
+    new = np.ones((rows, n), dtype=bool)
+    new[:, 1:] = ordered[:, 1:] != ordered[:, :-1]
+    rank = np.empty((rows, n), dtype=np.int64)  # dense rank of each value within its row
+    np.put_along_axis(rank, order, np.cumsum(new, axis=1) - 1, axis=1)
+    counts = np.bincount((np.arange(rows)[:, None] * n + rank).ravel(), minlength=rows * n)
+    ties = (counts * (counts - 1) // 2).reshape(rows, n).sum(axis=1)
+    inversions = np.zeros(rows, dtype=np.int64)
+    position = np.arange(n)
+    width = 1
+    while width < n:  # pairs split between the left and right half of a block of 2 * width positions
+        block, left = position // (2 * width), position % (2 * width) < width
+        blocks = int(block[-1]) + 1
+        key = (np.arange(rows)[:, None] * blocks + block[None, :]) * n + rank  # (row, block, rank)
+        lefts = np.sort(key[:, left].ravel())
+        right = key[:, ~left].ravel()
+        top = (right // n) * n + (n - 1)  # the largest key of the right value's (row, block)
+        above = np.searchsorted(lefts, top, side="right") - np.searchsorted(lefts, right, side="right")
+        inversions += above.reshape(rows, -1).sum(axis=1)
+        width *= 2
+    return ties, inversions
+
+
+def _kendall_one(values: np.ndarray, s: int, n: int, max_frames: int) -> float:
+    """Kendall tau-b of one episode (frames s .. s + n - 1), sign by sign."""
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(np.int64))
+    v = np.asarray(values[s + idx], dtype=np.float64)
+    sign = np.sign(v[None, :] - v[:, None])
+    upper = np.triu(np.ones_like(sign, dtype=bool), 1)
+    n0 = upper.sum()
+    ties = np.count_nonzero((sign == 0) & upper)
+    return float(sign[upper].sum() / np.sqrt(n0 * (n0 - ties))) if ties < n0 else 0.0
 
 
 def unwrap_turns(angle: np.ndarray, episode: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -17,7 +18,7 @@ from pacer_curate import trust
 from pacer_curate.config import CurationConfig
 from pacer_curate.consensus import curate_consensus, uses_consensus
 from pacer_curate.phase import estimate_phase_report, phase_rate
-from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels
+from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels, row_blocks
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
 from pacer_curate.schema import LOW_TRUST
 from pacer_curate.trust import (
@@ -77,6 +78,25 @@ def _validate(state: np.ndarray, action: np.ndarray, episode: np.ndarray, *other
         raise ValueError("no frames to curate")
 
 
+class _LazyStats:
+    """The phase-bin LOO statistics of ``work``, computed when first read (not in the paper).
+
+    The default consensus (``anchor='state'``, ``align='nearest'``) forms its own anchors and never reads
+    them, so at 1M frames it does not pay for one more exact LOO pass and its (N, d) anchor.
+    """
+
+    def __init__(self, compute: Callable[[], LooStats]) -> None:
+        self._compute = compute
+        self._stats: LooStats | None = None
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._stats is None:
+            self._stats = self._compute()
+        return getattr(self._stats, name)
+
+
 def _curate_group(
     state: np.ndarray,
     action: np.ndarray,
@@ -95,47 +115,46 @@ def _curate_group(
 
     # Pace-normalised residuals (not in the paper): work with the action per unit of phase, rescaled to the
     # typical rate, and map the repaired label back to the demo's own pace at the end.
-    pace = np.ones(len(phase))
+    pace = None
+    work = action  # a / 1 is a: no copy without the pace
     if cfg.residual == "pace":
         rate = phase_rate(phase, episode, cyclic=phase_report["cyclic"])
         pace = rate / np.median(rate)
-    work = action / pace[:, None]
+        work = action / pace[:, None]
     ribbon = compute_ribbon(state, work, state_speed(state, episode), bin_index, episode, cfg.bins)
     t2 = time.perf_counter()
 
-    if cfg.leave_one_out:
-        stats = loo_fn(work, bin_index, episode, cfg.bins)
-    else:
-        stats = pooled_statistics(work, bin_index, cfg.bins)
-    if cfg.no_support == "widen":
-        widen_support(work, bin_index, episode, stats)
-    supported = stats.support > 0
-    residual = np.where(supported, np.linalg.norm(work - np.nan_to_num(stats.anchor), axis=1), 0.0)
-    z = np.where(supported, robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score), 0.0)
-    weight = np.where(supported, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
-    loo_anchor, support = stats.anchor, stats.support
+    def phase_stats() -> LooStats:
+        if cfg.leave_one_out:
+            stats = loo_fn(work, bin_index, episode, cfg.bins)
+        else:
+            stats = pooled_statistics(work, bin_index, cfg.bins)
+        if cfg.no_support == "widen":
+            widen_support(work, bin_index, episode, stats)
+        return stats
+
     if uses_consensus(cfg):  # (not in the paper) state-conditioned anchor, temporal pooling: consensus.py
-        con = curate_consensus(work, state, bin_index, episode, stats, cfg, loo_fn)
+        lazy = cast(LooStats, _LazyStats(phase_stats))
+        con = curate_consensus(work, state, bin_index, episode, lazy, cfg, loo_fn)
         assert con.weight is not None  # curate_consensus always computes the trust
         loo_anchor, support, residual, z, weight = con.anchor, con.support, con.residual, con.z, con.weight
-        supported = support > 0
+    else:
+        stats = phase_stats()
+        loo_anchor, support = stats.anchor, stats.support
+        residual = np.zeros(len(work))
+        for rows in row_blocks(*work.shape):  # ||a - alpha||, without (N, d) temporaries
+            r = np.linalg.norm(work[rows] - np.nan_to_num(loo_anchor[rows]), axis=1)
+            residual[rows] = np.where(support[rows] > 0, r, 0.0)
+        z = robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score)
+        z = np.where(support > 0, z, 0.0)
+        weight = np.where(support > 0, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
     t3 = time.perf_counter()
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
-    direction = (ribbon.t_s if tangent == "state" else ribbon.t_a)[bin_index]
-    anchor = np.where(supported[:, None], loo_anchor, work)  # no evidence: the label is kept
-    target = pseudo_labels(
-        work,
-        anchor,
-        weight,
-        direction,
-        np.nan_to_num(ribbon.beta_a[bin_index]),
-        lambda_debias=cfg.lambda_debias,
-        rho_0=cfg.rho_0,
-        eta_0=cfg.eta_0,
-        state_tangent=tangent == "state",
-    )
-    target = ema_smooth(target * pace[:, None], weight, episode, cfg.kappa)
+    target = _repair(work, loo_anchor, support > 0, weight, ribbon, bin_index, tangent, cfg)
+    if pace is not None:
+        np.multiply(target, pace[:, None], out=target)
+    target = ema_smooth(target, weight, episode, cfg.kappa, copy=False)
     t4 = time.perf_counter()
     for stage, dt in [("phase", t1 - t0), ("ribbon", t2 - t1), ("trust", t3 - t2), ("repair", t4 - t3)]:
         timings[stage] = timings.get(stage, 0.0) + dt
@@ -151,6 +170,38 @@ def _curate_group(
         tangent=tangent,
         phase_quality=phase_report,
     )
+
+
+def _repair(
+    work: np.ndarray,
+    loo_anchor: np.ndarray,
+    supported: np.ndarray,
+    weight: np.ndarray,
+    ribbon: Ribbon,
+    bin_index: np.ndarray,
+    tangent: str,
+    cfg: CurationConfig,
+) -> np.ndarray:
+    """Steps 1-4 of Sec. 3.5 in blocks of frames: the per-bin direction and speed are gathered per block,
+    and the anchor falls back to the label where no other demo reaches the bin (the label is kept)."""
+    table = ribbon.t_s if tangent == "state" else ribbon.t_a
+    beta = np.nan_to_num(ribbon.beta_a)
+    target = np.empty(work.shape)
+    for rows in row_blocks(*work.shape):
+        b = bin_index[rows]
+        pseudo_labels(
+            work[rows],
+            np.where(supported[rows, None], loo_anchor[rows], work[rows]),
+            weight[rows],
+            table[b],
+            beta[b],
+            lambda_debias=cfg.lambda_debias,
+            rho_0=cfg.rho_0,
+            eta_0=cfg.eta_0,
+            state_tangent=tangent == "state",
+            out=target[rows],
+        )
+    return target
 
 
 def curate(
@@ -202,10 +253,9 @@ def curate(
         raise ValueError("an episode spans several tasks; give each episode a single task (group) index")
 
     n, d_a = action.shape
-    out: dict[str, np.ndarray] = {k: np.zeros(n) for k in ("phase", "weight", "residual", "z")}
-    out["bin"] = np.zeros(n, dtype=np.int64)
-    out["support"] = np.zeros(n, dtype=np.int64)
-    out["target"] = np.zeros((n, d_a))
+    kinds: dict[str, type] = {k: np.float64 for k in ("phase", "weight", "residual", "z", "target")}
+    kinds.update(bin=np.int64, support=np.int64)
+    out: dict[str, np.ndarray] = {}
     ribbons: dict[int, Ribbon] = {}
     tangents: dict[int, str] = {}
     timings: dict[str, float] = {}
@@ -213,6 +263,8 @@ def curate(
     phase_quality: dict[int, dict] = {}
     for g in np.unique(groups):
         rows = order[groups[order] == g]
+        # one task in frame order (the usual case): views, and the group's outputs are the results
+        whole = rows.size == n and bool(np.all(rows == np.arange(n)))
         n_demos = np.unique(episode[rows]).size
         label = "the dataset" if g == -1 else f"task {g}"
         if n_demos < 2:
@@ -220,18 +272,27 @@ def curate(
             raise ValueError(
                 f"{label} has only {n_demos} demonstration; leave-one-out consensus needs >= 2{hint}"
             )
+        select = slice(None) if whole else rows
         res = _curate_group(
-            state[rows],
-            action[rows],
-            episode[rows],
+            state[select],
+            action[select],
+            episode[select],
             cfg,
             cfg.seed + max(int(g), 0),
             progress,
             timings,
             loo_fn=loo_statistics or trust.loo_statistics,
         )
-        for key in out:
-            out[key][rows] = res[key]
+        if whole:
+            out = {key: np.asarray(res[key], dtype=kind) for key, kind in kinds.items()}
+        else:
+            if not out:
+                out = {
+                    key: np.zeros((n, d_a) if key == "target" else n, dtype=kind)
+                    for key, kind in kinds.items()
+                }
+            for key in out:
+                out[key][rows] = res[key]
         ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
         phase_quality[int(g)] = res["phase_quality"]
         if res["phase_quality"]["warning"]:

@@ -15,8 +15,9 @@ How the work divides (docs/performance.md, "Beyond one machine"):
   run on the driver in the local engine's own code, so everything but the LOO statistics is *the same
   code* as :func:`pacer_curate.pipeline.curate`, and the results are the same floats.
 
-:func:`curate_ray` has the signature and result of :func:`pacer_curate.pipeline.curate` plus ``address``
-(``None``: the running Ray session, or a new local one; ``"auto"`` or ``"ray://head:10001"``: a cluster).
+:func:`curate_ray` takes the arguments and gives the result of :func:`pacer_curate.pipeline.curate`, plus
+``address`` (``None``: the running Ray session, or a new local one; ``"auto"`` or ``"ray://head:10001"``: a
+cluster) and ``blocks``.
 ``python -m pacer_curate.ray_engine IN OUT --address auto`` curates a LeRobot dataset (a local folder or
 a pyarrow-filesystem URI such as ``s3://bucket/dataset``) and is what ``ray job submit`` runs.
 Distributing by Ray is not in the paper.
@@ -25,11 +26,8 @@ Distributing by Ray is not in the paper.
 from __future__ import annotations
 
 import argparse
-import inspect
 import tempfile
-import threading
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +38,6 @@ from pacer_curate.trust import LooStats, loo_statistics
 
 BLOCKS_PER_CPU = 4
 """(not in the paper) Blocks of whole bins per cluster CPU: enough to balance uneven bins."""
-_PATCH_LOCK = threading.Lock()
 StatsFn = Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats]
 
 
@@ -116,48 +113,12 @@ def ray_loo_statistics(
     return stats
 
 
-@contextmanager
-def distributed_trust(address: str | None = None, *, blocks: int | None = None) -> Iterator[list[int]]:
-    """Within this block, :func:`pacer_curate.pipeline.curate` computes its LOO statistics on Ray.
-
-    A stopgap until ``curate`` takes the statistics function as an argument: it swaps the
-    ``loo_statistics`` name that the pipeline's group stage calls (one thread at a time). Yields a list
-    that counts the distributed calls, so a caller can check that the swap took effect.
-    """
-    from pacer_curate import pipeline
-
-    connect(address)
-    calls: list[int] = []
-
-    def stats_fn(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
-        calls.append(len(action))
-        return ray_loo_statistics(action, bin_index, episode, bins, blocks=blocks)
-
-    with _PATCH_LOCK:
-        saved = pipeline.loo_statistics
-        pipeline.loo_statistics = stats_fn
-        try:
-            yield calls
-        finally:
-            pipeline.loo_statistics = saved
-
-
-def curate_ray(
-    state: np.ndarray,
-    action: np.ndarray,
-    episode_index: np.ndarray,
-    config: CurationConfig | None = None,
-    *,
-    group: np.ndarray | None = None,
-    frame_index: np.ndarray | None = None,
-    progress: bool = False,
-    address: str | None = None,
-    blocks: int | None = None,
-):
+def curate_ray(*args: Any, address: str | None = None, blocks: int | None = None, **kwargs: Any):
     """:func:`pacer_curate.pipeline.curate` with the LOO statistics on Ray; same arguments, same result.
 
     Args:
-        state, action, episode_index, config, group, frame_index, progress: as for ``curate``.
+        args, kwargs: the arguments of ``curate`` (state, action, episode_index, config, group=,
+            frame_index=, progress=), passed on unchanged.
         address: Ray cluster to use (``None``: the running session or a new local one; ``"auto"``: the
             cluster this process runs in, e.g. under ``ray job submit``; ``"ray://head:10001"``: Ray client).
         blocks: number of LOO tasks per group (default ``BLOCKS_PER_CPU`` x cluster CPUs).
@@ -169,33 +130,12 @@ def curate_ray(
     """
     from pacer_curate import pipeline
 
-    curate: Any = pipeline.curate
-    if "loo_statistics" in inspect.signature(curate).parameters:  # the hook, once it exists
-        connect(address)
+    connect(address)
 
-        def stats_fn(a: np.ndarray, b: np.ndarray, e: np.ndarray, n: int) -> LooStats:
-            return ray_loo_statistics(a, b, e, n, blocks=blocks)
+    def stats_fn(a: np.ndarray, b: np.ndarray, e: np.ndarray, n: int) -> LooStats:
+        return ray_loo_statistics(a, b, e, n, blocks=blocks)
 
-        return curate(
-            state,
-            action,
-            episode_index,
-            config,
-            group=group,
-            frame_index=frame_index,
-            progress=progress,
-            loo_statistics=stats_fn,
-        )
-    with distributed_trust(address, blocks=blocks) as calls:
-        result = curate(
-            state, action, episode_index, config, group=group, frame_index=frame_index, progress=progress
-        )
-    if not calls and (config or CurationConfig()).leave_one_out:
-        raise RuntimeError(
-            "pacer_curate.pipeline no longer calls loo_statistics by that name; the Ray engine needs "
-            "curate(..., loo_statistics=fn)"
-        )
-    return result
+    return pipeline.curate(*args, loo_statistics=stats_fn, **kwargs)
 
 
 # -------------------------------------------------------------------------- datasets anywhere pyarrow reads
@@ -233,8 +173,7 @@ def curate_dataset_ray(input: str, output: str, config: CurationConfig | None = 
     with tempfile.TemporaryDirectory(prefix="pacer-ray-") as tmp:
         src = stage_in(input, Path(tmp) / "in") if _is_uri(input) else Path(input.removeprefix("file://"))
         out = Path(tmp) / "out" if _is_uri(output) else Path(output.removeprefix("file://"))
-        with distributed_trust(address):
-            report = curate_dataset(src, out, config, **kw)
+        report = curate_dataset(src, out, config, engine="ray", address=address, **kw)
         if _is_uri(output):
             stage_out(out, output)
     return getattr(report, "record", report)

@@ -29,15 +29,18 @@ def _bench(tmp_path: Path, *args: str) -> str:
 def test_quick_benchmark_writes_the_doc(tmp_path):
     text = _bench(tmp_path, "--no-e2e")
     assert "`python -m benchmarks.scale --quick --out" in text and "cores" in text  # command and machine
-    row = next(line for line in text.splitlines() if line.startswith("| 800 |"))
+    assert "Load average" in text  # how busy the box was
+    row = next(line for line in text.splitlines() if line.startswith("| paper | 800 |"))
     assert row.rstrip().endswith("| yes |")  # the naive per-demo reference gave identical weights
+    assert any(line.startswith("| default | 800 |") for line in text.splitlines())  # both configurations
+    assert "`CurationConfig()`" in text and "`CurationConfig.from_preset('paper')`" in text
 
 
 @pytest.mark.slow
 def test_quick_benchmark_end_to_end(tmp_path):
     text = _bench(tmp_path)
     assert "## End to end" in text
-    assert sum(line.startswith("| 800 |") for line in text.splitlines()) == 2
+    assert sum(line.startswith("| paper | 800 |") for line in text.splitlines()) == 2  # arrays and e2e
 
 
 def test_naive_reference_is_the_per_demo_loop():

@@ -86,7 +86,7 @@ def test_blocks_hold_whole_bins_and_every_frame_once(rng, n_blocks):
     assert all(a.isdisjoint(b) for i, a in enumerate(owners) for b in owners[i + 1 :])
 
 
-def test_dataset_entry_point_stages_and_matches_the_local_curation(cluster, tmp_path):
+def test_dataset_entry_point_stages_and_matches_the_local_curation(cluster, tmp_path, monkeypatch):
     """``python -m pacer_curate.ray_engine``'s path: stage IN through a pyarrow filesystem URI, curate with
     the LOO statistics on Ray; the data files and stats are those of the local ``curate_dataset``."""
     import hashlib
@@ -97,7 +97,13 @@ def test_dataset_entry_point_stages_and_matches_the_local_curation(cluster, tmp_
     write_dataset(tmp_path / "src", make_arrays(10, 25, 3))
     staged = ray_engine.stage_in((tmp_path / "src").as_uri(), tmp_path / "staged")
     cfg = CurationConfig(bins=8, phase=PhaseConfig("time"))
+    calls = []
+    distributed = ray_engine.ray_loo_statistics
+    monkeypatch.setattr(
+        ray_engine, "ray_loo_statistics", lambda *a, **k: calls.append(1) or distributed(*a, **k)
+    )
     record = ray_engine.curate_dataset_ray(str(staged), str(tmp_path / "ray_out"), cfg)
+    assert calls  # the statistics did run on Ray
     pacer_curate.curate_dataset(tmp_path / "src", tmp_path / "local_out", cfg)
     assert record["summary"]["frames"] == 250
 
