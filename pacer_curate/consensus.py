@@ -406,14 +406,12 @@ def state_consensus(
     The z of a frame is always judged against the other demos' frames of its bin, computed the same way
     (their own anchors and the same pooling), so the calibration holds whatever the dimension.
     """
-    support = action_stats.support
-    if anchor == "state" and align == "nearest":
+    if anchor == "state" and align == "nearest":  # action_stats is not read: the pipeline need not form it
         raw_a, raw_s, support = aligned_statistics(
             state, action, bin_index, episode, bins, align_window, leave_one_out, align_max_demos, seed
         )
     else:
-        raw_a = action_stats.anchor
-        raw_s = None
+        raw_a, raw_s, support = action_stats.anchor, None, action_stats.support
     supported = support > 0
     alpha_a = np.where(supported[:, None], np.nan_to_num(raw_a), action)
     gain = None
