@@ -27,17 +27,15 @@ deterministic; nothing here draws random numbers.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from pacer_curate.stats import MAD_SCALE, bin_rows, episode_runs
-from pacer_curate.trust import LooStats, loo_statistics, pooled_statistics, tukey_weight
+from pacer_curate.trust import LooStats, StatsFn, loo_statistics, pooled_statistics, tukey_weight
 
 _WINDOW_ELEMENTS = 4_000_000
 """Bound on the (frames x window x dims) block of a running median."""
-StatsFn = Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats]
 
 
 def scale_of(values: np.ndarray) -> np.ndarray:

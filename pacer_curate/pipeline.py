@@ -23,6 +23,7 @@ from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
 from pacer_curate.schema import LOW_TRUST
 from pacer_curate.trust import (
     LooStats,
+    StatsFn,
     loo_statistics,
     pooled_statistics,
     robust_z,
@@ -105,7 +106,7 @@ def _curate_group(
     seed: int,
     progress: bool,
     timings: dict[str, float],
-    loo_fn: Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats] = loo_statistics,
+    loo_fn: StatsFn = loo_statistics,
 ) -> dict:
     """Algorithm 1 for one task; frames sorted by (episode, frame)."""
     t0 = time.perf_counter()
@@ -213,7 +214,7 @@ def curate(
     group: np.ndarray | None = None,
     frame_index: np.ndarray | None = None,
     progress: bool = False,
-    loo_statistics: Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats] | None = None,
+    loo_statistics: StatsFn | None = None,
 ) -> CurationResult:
     """Run PACER curation (Algorithm 1 without the final BC fit) on per-frame arrays.
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,6 @@ from pacer_curate.trust import LooStats, loo_statistics
 
 BLOCKS_PER_CPU = 4
 """(not in the paper) Blocks of whole bins per cluster CPU: enough to balance uneven bins."""
-StatsFn = Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats]
 
 
 def _ray():

@@ -403,6 +403,11 @@ class LooStats:
         )
 
 
+StatsFn = Callable[[np.ndarray, np.ndarray, np.ndarray, int], LooStats]
+"""An LOO statistics kernel ``(values, bin_index, episode, bins) -> LooStats``: :func:`loo_statistics`, or the
+Ray engine's distributed one with the same result."""
+
+
 def loo_statistics(action: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
     """LOO statistics for every frame: :func:`loo_medians` and :func:`loo_residual_spread` in one bin loop."""
     stats = LooStats.empty(*action.shape)
