@@ -50,6 +50,18 @@ class CurationReport:
 
     record: dict[str, Any]
 
+    @classmethod
+    def read(cls, root: str | Path) -> CurationReport:
+        """The run record of the curated dataset at `root` (its ``meta/pacer/curation.json``)."""
+        return cls(json.loads((Path(root) / CURATION_PATH).read_text()))
+
+    @property
+    def phase_choice(self) -> dict[str, Any]:
+        """The phase the run used and why: method, requested, normalise, verdict, reason, median tau."""
+        quality = self.record.get("phase_quality", {})
+        keys = ("method", "requested", "normalise", "verdict", "reason", "kendall_tau_median")
+        return {k: quality.get(k) for k in keys}
+
     @property
     def output(self) -> Path:
         return Path(self.record["output"]["path"])

@@ -213,18 +213,11 @@ def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False)
     return facts
 
 
-def phase_choice(root: Path) -> dict:
-    """The phase the curation used, from its run record ``meta/pacer/curation.json`` (``phase_quality``)."""
-    record = json.loads((root / "meta" / "pacer" / "curation.json").read_text())
-    q = record.get("phase_quality", {})
-    keys = ("method", "requested", "normalise", "verdict", "reason", "kendall_tau_median")
-    return {k: q.get(k) for k in keys}
-
-
 def curation_quality(cfg: RunConfig, key: str, full_circle: bool = False) -> dict:
     """Detection metrics of w < 0.5 vs the ground truth, Kendall tau of phase vs time per demo, the phase."""
     from scipy.stats import kendalltau
 
+    from pacer_curate.curation import CurationReport
     from pacer_curate.metrics import detection_metrics
 
     data = cfg.data_dir(full_circle)
@@ -250,7 +243,7 @@ def curation_quality(cfg: RunConfig, key: str, full_circle: bool = False) -> dic
         taus.append(float(kendalltau(cols["frame_index"][rows], cols["pacer.phase"][rows])[0]))
     seconds = data / f"curate_{key}.seconds"
     curate_s = float(seconds.read_text()) if seconds.exists() else None
-    return {**det, "kendall_tau": taus, "curate_s": curate_s, "phase": phase_choice(root)}
+    return {**det, "kendall_tau": taus, "curate_s": curate_s, "phase": CurationReport.read(root).phase_choice}
 
 
 def episode_lengths(root: Path) -> list[int]:

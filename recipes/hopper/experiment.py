@@ -22,11 +22,21 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from pacer_curate.schema import CURATION_PATH
 from recipes.machine import describe_machine
 
 from .expert import EXPERT_DIR, expert_record
 
-METHODS = ("pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed", "pacer")
+BASELINES = ("pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed")  # train on the raw `action`
+# The PACER rows: each curates the demos with its own `pacer-curate` options into its own dataset and
+# trains `--policy.type=pacer` there. "pacer" is the paper's math (`Plan.curate_args`); the baselines
+# read its dataset.
+PACER_ROWS: dict[str, tuple[str, ...] | None] = {
+    "pacer": None,  # Plan.curate_args (default `--preset paper`; `--curate-args` overrides it)
+    "pacer_default": (),  # the project's default; on Hopper `--phase-method auto` picks the cyclic phase
+    "pacer_paper_cyclic": ("--preset", "paper", "--phase-method", "cyclic"),  # the paper's math, cyclic phase
+}
+METHODS = (*BASELINES, *PACER_ROWS)
 SETTINGS = ("clean", "perturbed")
 REPO_ID = "pacer/hopper_demos"
 EVAL_SEED_BASE = 100_000  # evaluation episodes never reuse a demo's reset seed
@@ -129,6 +139,15 @@ class Runner:
     def curated_dir(self) -> Path:
         return self.work / "curated"
 
+    def curated_for(self, method: str) -> Path:
+        """The dataset `method` trains on: the extra PACER rows have their own, the rest share `curated`."""
+        own = method in PACER_ROWS and method != "pacer"
+        return self.work / f"curated_{method}" if own else self.curated_dir
+
+    def curate_options(self, method: str) -> tuple[str, ...]:
+        options = PACER_ROWS[method]
+        return self.plan.curate_args if options is None else options
+
     def run_dir(self, method: str, seed: int) -> Path:
         return self.work / "train" / f"{method}_seed{seed}"
 
@@ -157,23 +176,34 @@ class Runner:
         return summary
 
     def curate(self) -> dict:
-        record = self.curated_dir / "meta" / "pacer" / "curation.json"
-        if not record.exists():
-            exe = BIN / "pacer-curate"
-            if not exe.exists():
-                raise RuntimeError(f"{exe} not found: install the project with `make install`")
-            shutil.rmtree(self.curated_dir, ignore_errors=True)
-            self.log("curate: pacer-curate")
-            cmd = [str(exe), str(self.demos_dir), str(self.curated_dir), "--quiet", *self.plan.curate_args]
-            self.run(cmd, self.work / "logs/curate.log")
-        return self.detection()
+        """`pacer-curate` once per PACER row (the paper's row always: the baselines train on its dataset).
 
-    def detection(self) -> dict:
+        Returns {row: detection metrics + the phase method and its quality verdict}.
+        """
+        from pacer_curate.curation import CurationReport
+
+        rows = ["pacer", *(m for m in self.plan.methods if m in PACER_ROWS and m != "pacer")]
+        out = {}
+        for method in rows:
+            curated = self.curated_for(method)
+            if not (curated / CURATION_PATH).exists():
+                exe = BIN / "pacer-curate"
+                if not exe.exists():
+                    raise RuntimeError(f"{exe} not found: install the project with `make install`")
+                shutil.rmtree(curated, ignore_errors=True)
+                self.log(f"curate: pacer-curate {shlex.join(self.curate_options(method))}")
+                cmd = [str(exe), str(self.demos_dir), str(curated), "--quiet", *self.curate_options(method)]
+                self.run(cmd, self.work / f"logs/curate_{method}.log")
+            out[method] = {**self.detection(curated), "phase": CurationReport.read(curated).phase_choice}
+        return out
+
+    @staticmethod
+    def detection(curated_dir: Path) -> dict:
         """PACER's trust against the ground-truth perturbation mask (AUROC, precision/recall at w < 0.5)."""
         from pacer_curate.dataset_io import read_dataset
         from pacer_curate.metrics import detection_metrics
 
-        curated = read_dataset(self.curated_dir)
+        curated = read_dataset(curated_dir)
         weight = curated.vector("pacer.weight")[:, 0]
         truth = curated.vector("ground_truth.corrupted")[:, 0] > 0.5
         metrics = detection_metrics(weight, truth, threshold=0.5)
@@ -185,7 +215,8 @@ class Runner:
         if p.jobs > 1 and p.train_backend == "inprocess":
             raise ValueError("--jobs > 1 needs --train-backend lerobot-train (one process per training)")
         budget = {m: {"steps": p.train_steps(m, n_frames), "batch_size": p.batch(m)} for m in p.methods}
-        todo = [(m, s) for m in p.methods for s in p.seeds if not self.checkpoint(m, s).exists()]
+        # seed by seed, so a run cut short can be resumed or reported with the seeds it finished (--seeds)
+        todo = [(m, s) for s in p.seeds for m in p.methods if not self.checkpoint(m, s).exists()]
         with ThreadPoolExecutor(max_workers=max(1, p.jobs)) as pool:
             for fut in [pool.submit(self.train_one, m, s, **budget[m]) for m, s in todo]:
                 fut.result()
@@ -198,8 +229,8 @@ class Runner:
         self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch_size})")
         args = [
             f"--dataset.repo_id={REPO_ID}_pacer",
-            f"--dataset.root={self.curated_dir}",
-            f"--policy.type={method}",
+            f"--dataset.root={self.curated_for(method)}",
+            f"--policy.type={'pacer' if method in PACER_ROWS else method}",
             "--policy.device=cpu",
             "--policy.push_to_hub=false",
             f"--batch_size={batch_size}",
@@ -261,14 +292,15 @@ class Runner:
         t0 = time.time()
         self.work.mkdir(parents=True, exist_ok=True)
         demos = self.timed("demos", self.demos)
-        detection = self.timed("curate", self.curate)
+        pacer_rows = self.timed("curate", self.curate)
         budget = self.train(demos["n_frames"])
         returns = self.evaluate()
         self.timings["total"] = time.time() - t0
         return {
             "plan": asdict(self.plan),
             "demos": demos,
-            "detection": detection,
+            "detection": {k: v for k, v in pacer_rows["pacer"].items() if k != "phase"},  # the paper row's
+            "pacer_rows": pacer_rows,
             "budget": budget,
             "returns": returns,
             "timings": self.timings,

@@ -8,13 +8,27 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from .experiment import BASELINES, PACER_ROWS
+
 LABELS = {
     "pacer_bc": "BC",
     "pacer_wbc": "Weighted-BC",
     "pacer_bcrnn": "BC-RNN",
     "pacer_ileed": "ILEED",
-    "pacer": "PACER",
+    "pacer": "PACER (paper)",
+    "pacer_default": "PACER (default)",
+    "pacer_paper_cyclic": "PACER (paper), cyclic phase",
 }
+ROWS_NOTE = (
+    "Rows: *PACER (paper)* is the paper's math (`pacer-curate --preset paper`: its learned state-only "
+    "phase, z = r / MAD, labels pulled to the action-only per-bin median); *PACER (default)* is this "
+    "project's default curation (plain `pacer-curate`: the state-conditioned, pooled, calibrated consensus "
+    "of docs/method.md, with `--phase-method auto`, which picks the cyclic phase here, docs/phase.md); "
+    "*PACER (paper), cyclic phase* is the paper's math on the cyclic phase (`--preset paper --phase-method "
+    "cyclic`), to separate the phase from the consensus. Every PACER row trains the same "
+    "`--policy.type=pacer` with the same budget; the baselines train on the raw `action` (Weighted-BC "
+    "weights demos by the ground-truth corruption)."
+)
 HAND_WRITTEN = "<!-- hand-written discussion below: kept when the results are regenerated -->"
 
 
@@ -45,10 +59,13 @@ def summarise_returns(returns: dict) -> dict:
 
 
 def claim_check(table: dict, method: str = "pacer", threshold: float = 0.5) -> dict:
-    """Relative gain of PACER's mean return over the best baseline, per setting (paper: > 50%)."""
+    """Relative gain of a PACER row's mean return over the best baseline, per setting (paper: > 50%).
+
+    The baselines are the non-PACER rows of `table` (`BASELINES`): PACER rows never compete with each other.
+    """
     out = {}
     for setting in ("clean", "perturbed"):
-        baselines = {m: v[setting]["mean"] for m, v in table.items() if m != method and setting in v}
+        baselines = {m: v[setting]["mean"] for m, v in table.items() if m in BASELINES and setting in v}
         if method not in table or not baselines:
             continue
         best = max(baselines, key=baselines.get)
@@ -140,28 +157,25 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "gain under perturbation (paper Sec. 4: 1671.9 → 2545.1 clean).",
         "",
     ]
-    for setting, c in claim.items():
-        verdict = "**holds**" if c["holds"] else "**does not hold**"
-        lines.append(
-            f"- {setting}: PACER {fmt(table['pacer'][setting]['mean'])} vs best baseline "
-            f"{LABELS.get(c['best_baseline'], c['best_baseline'])} {fmt(c['baseline_mean'])}: "
-            f"gain {100 * c['gain']:+.1f}% → {verdict} here."
-        )
+    for method in (m for m in table if m in PACER_ROWS):
+        for setting, c in claim_check(table, method=method).items():
+            verdict = "**holds**" if c["holds"] else "**does not hold**"
+            lines.append(
+                f"- {setting}: {LABELS[method]} {fmt(table[method][setting]['mean'])} vs best baseline "
+                f"{LABELS.get(c['best_baseline'], c['best_baseline'])} {fmt(c['baseline_mean'])}: "
+                f"gain {100 * c['gain']:+.1f}% → {verdict} here."
+            )
     lines += [
         "",
-        "### Detection quality of PACER's trust weights",
+        ROWS_NOTE,
         "",
-        "Against `ground_truth.corrupted` (1 on perturbed frames), frames flagged when `pacer.weight` < 0.5:",
+        "### Detection quality of PACER's trust weights, and the phase each curation used",
         "",
-        "| AUROC | precision | recall | "
-        + " | ".join(k for k in det if k not in ("auroc", "precision", "recall"))
-        + " |",
-        "|---|---|---|" + "---|" * len([k for k in det if k not in ("auroc", "precision", "recall")]),
-        "| "
-        + " | ".join(fmt(det.get(k, float("nan")), 3) for k in ("auroc", "precision", "recall"))
-        + " | "
-        + " | ".join(fmt(v, 3) for k, v in det.items() if k not in ("auroc", "precision", "recall"))
-        + " |",
+        "Against `ground_truth.corrupted` (1 on perturbed frames), frames flagged when `pacer.weight` < 0.5; "
+        "the phase from each run's `meta/pacer/curation.json` (`phase_quality`: method, verdict, median "
+        "per-episode Kendall tau against the frame index).",
+        "",
+        detection_table(result.get("pacer_rows", {"pacer": det})),
         "",
         "## Setup",
         "",
@@ -178,7 +192,7 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "- Test-time perturbed setting (`--env.setting=perturbed`): the same segment process applied to the "
         "policy's actions with hazard 4/1000, 10–25 steps, offsets U(0.5, 1.0) on 1–2 joints, seeded per "
         "episode from the reset seed (identical perturbation schedule for every method).",
-        f"- Training: `lerobot-train`, every method on the same curated dataset and the same budget of "
+        f"- Training: `lerobot-train`, every method with the same budget of "
         f"{fmt(plan['epochs'], 1) if plan['steps'] is None else 'fixed steps, not'} epochs "
         "(paper: 240 epochs), "
         f"seeds {list(plan['seeds'])}: "
@@ -212,6 +226,21 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "Raw per-episode returns: `results.json` in the work directory.",
         "",
     ]
+    return "\n".join(lines)
+
+
+def detection_table(rows: dict) -> str:
+    """One line per PACER row: detection metrics at w < 0.5 and the phase its curation used."""
+    keys = ("auroc", "precision", "recall", "flagged_fraction", "corrupted_fraction")
+    lines = [
+        "| PACER row | AUROC | precision | recall | flagged | corrupted | phase (verdict, median tau) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for method, det in rows.items():
+        phase = det.get("phase") or {}
+        shown = f"{phase.get('method')} ({phase.get('verdict')}, {fmt(phase.get('kendall_tau_median'), 2)})"
+        cells = " | ".join(fmt(det.get(k, float("nan")), 3) for k in keys)
+        lines.append(f"| {LABELS.get(method, method)} | {cells} | {shown if phase else 'n/a'} |")
     return "\n".join(lines)
 
 

@@ -37,7 +37,20 @@ def test_claim_check_measures_the_gain_over_the_best_baseline_per_setting():
     assert claim["clean"]["gain"] == pytest.approx(0.25) and not claim["clean"]["holds"]
     assert claim["perturbed"]["best_baseline"] == "pacer_bc"
     assert claim["perturbed"]["gain"] == pytest.approx(1.0) and claim["perturbed"]["holds"]
-    assert "| PACER | 2500.0 ± n/a [n/a] | 1600.0 ± n/a [n/a] |" in markdown_table(summarise_returns(returns))
+    assert "| PACER (paper) | 2500.0 ± n/a [n/a] | 1600.0 ± n/a [n/a] |" in markdown_table(
+        summarise_returns(returns)
+    )
+
+
+def test_claim_check_compares_a_pacer_row_with_the_baselines_only():
+    returns = {
+        "pacer_bc": {"clean": {0: [1000.0]}},
+        "pacer_default": {"clean": {0: [3000.0]}},
+        "pacer": {"clean": {0: [1500.0]}},
+    }
+    table = summarise_returns(returns)
+    assert claim_check(table)["clean"]["best_baseline"] == "pacer_bc"
+    assert claim_check(table, method="pacer_default")["clean"]["gain"] == pytest.approx(2.0)
 
 
 @pytest.mark.slow
@@ -50,7 +63,13 @@ def test_smoke_run_writes_the_results_doc_and_figure(tmp_path):
     doc = work / "hopper.md"
     assert doc.exists() and (work / "hopper_returns.png").stat().st_size > 0
     result = json.loads((work / "results.json").read_text())
-    assert set(result["returns"]) == {"pacer", "pacer_bc", "pacer_wbc", "pacer_bcrnn", "pacer_ileed"}
+    from recipes.hopper.experiment import METHODS
+
+    assert set(result["returns"]) == set(METHODS)
+    # every PACER row has its own curation, and the default picked a phase and recorded why
+    assert set(result["pacer_rows"]) == {"pacer", "pacer_default", "pacer_paper_cyclic"}
+    assert result["pacer_rows"]["pacer_paper_cyclic"]["phase"]["method"] == "cyclic"
+    assert result["pacer_rows"]["pacer_default"]["phase"]["requested"] == "auto"
     for by_setting in result["returns"].values():
         assert set(by_setting) == {"clean", "perturbed"}
         assert all(
@@ -58,7 +77,7 @@ def test_smoke_run_writes_the_results_doc_and_figure(tmp_path):
         )
     assert 0.0 <= result["detection"]["flagged_fraction"] <= 1.0
     text = doc.read_text()
-    assert "| PACER |" in text and "lerobot-train" in text
+    assert "| PACER (paper) |" in text and "| PACER (default) |" in text and "lerobot-train" in text
 
     # the same checkpoint also rolls out through the real `lerobot-eval` CLI and the env plugin
     from recipes.hopper.evaluate import lerobot_eval_command, read_lerobot_eval
