@@ -669,9 +669,11 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
   a 1.5 GB budget; it is not data.
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
   and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
-* **phase** (`phase.estimate_phase_report`): the learned phase scores every frame with the MLP in one
-  batch (float32 activations, 1M x 64 per layer), the largest transient of a `paper` run;
-  `phase_quality.state_geometry` holds a standardised copy of the state.
+* **phase** (`phase.estimate_phase_report`): the learned phase scores the frames in blocks of
+  `phase.SCORE_ROWS` (8192; one batch held 1M x 64 float32 activations per layer and left ~290 MB of
+  freed heap resident); `phase_quality.state_geometry` holds a standardised copy of the state, its
+  prefix sums until the demo ends are read off, and the distances to each demo's start in blocks of
+  demos (`phase_quality.GEOMETRY_ELEMENTS`).
 * **the group stage of `pacer_curate.pipeline`**: one task in frame order is curated on views of the
   caller's arrays (no per-group copies), the action is used as is without `residual='pace'`, and the
   repair (`pipeline._repair`, `repair.pseudo_labels`, `repair.choose_tangent`) runs in blocks of

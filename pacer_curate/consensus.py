@@ -27,6 +27,9 @@ deterministic; nothing here draws random numbers.
 
 from __future__ import annotations
 
+import os
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +39,10 @@ from pacer_curate.trust import LooStats, StatsFn, loo_statistics, pooled_statist
 
 _WINDOW_ELEMENTS = 4_000_000
 """Bound on the (frames x window x dims) block of a running median."""
+_THREADS = min(4, os.cpu_count() or 1)
+"""Threads that match queries on the polylines while the next distances are computed."""
+_PROJECT_QUERIES = 128
+"""Queries matched on the demos' polylines at once (small blocks stay in cache)."""
 
 
 def scale_of(values: np.ndarray) -> np.ndarray:
@@ -92,7 +99,8 @@ def robust_gain(
     v = np.ones(len(u))
     g = _ridge_solve(u, da, v, ridge)
     for _ in range(iters):
-        v = _centred_tukey(np.linalg.norm(da - u @ g.T, axis=1), tukey_c)
+        fit = u @ g.T
+        v = _centred_tukey(_row_norms(np.subtract(da, fit, out=fit)), tukey_c)
         if v.sum() <= 0:
             break
         g = _ridge_solve(u, da, v, ridge)
@@ -140,12 +148,15 @@ def per_bin_gain(
 
 def _masked_median(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """Median over axis 1 of (n, m, d) ``values`` where ``keep`` (n, m) is True (>= 1 kept per row)."""
-    block = np.where(keep[:, :, None], values, np.nan)
-    ordered = np.sort(block, axis=1)  # NaN last
+    n, m, d = values.shape
+    block = np.empty((n, d, m))  # each row's m values contiguous: a fast sort along the last axis
+    np.copyto(block, values.transpose(0, 2, 1))
+    np.copyto(block, np.nan, where=~keep[:, None, :])
+    block.sort(axis=2)  # NaN last
     count = keep.sum(axis=1)
-    rows = np.arange(values.shape[0])
+    rows = np.arange(n)
     lo, hi = (count - 1) // 2, count // 2
-    return 0.5 * (ordered[rows, lo] + ordered[rows, hi])
+    return 0.5 * (block[rows, :, lo] + block[rows, :, hi])
 
 
 def aligned_statistics(
@@ -190,89 +201,138 @@ def aligned_statistics(
     count = np.bincount(bin_index, minlength=bins)
     order = np.argsort(bin_index, kind="stable")
     bounds = np.r_[0, np.cumsum(count)]
-    for b in np.flatnonzero(count):
-        queries = order[bounds[b] : bounds[b + 1]]
-        cand = order[bounds[max(b - window, 0)] : bounds[min(b + window, bins - 1) + 1]]
-        demos = np.unique(episode[cand])
-        if demos.size < 2:
-            continue
-        if demos.size > max_demos + 1:
-            rng = np.random.default_rng([seed, int(b)])
-            demos = np.sort(rng.choice(demos, max_demos + 1, replace=False))
-            cand = cand[np.isin(episode[cand], demos)]
-        owner = np.searchsorted(demos, episode[cand])
-        # padded (demos x candidates) table of frame indices
-        per = np.bincount(owner, minlength=demos.size)
-        sort = np.argsort(owner, kind="stable")
-        slot = np.arange(cand.size) - np.repeat(np.r_[0, np.cumsum(per)[:-1]], per)
-        table = np.full((demos.size, per.max()), -1)
-        table[owner[sort], slot] = cand[sort]
-        valid = table >= 0
-        cand_x = scaled[np.maximum(table, 0)].reshape(-1, scaled.shape[1])  # (demos * slots, d_x)
-        cand_sq = np.sum(cand_x**2, axis=1)
-        chunk = max(1, block // max(cand_x.shape[0], demos.size * max(scaled.shape[1], d_a)))
-        for lo in range(0, len(queries), chunk):
-            qs = queries[lo : lo + chunk]
-            query_x = scaled[qs]
-            # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product per chunk
-            dist = np.sum(query_x**2, axis=1)[:, None] + cand_sq[None, :] - 2.0 * query_x @ cand_x.T
-            dist = dist.reshape(len(qs), demos.size, -1)
-            dist = np.where(valid[None], dist, np.inf)
-            nearest = table[np.arange(demos.size)[None, :], np.argmin(dist, axis=2)]  # (q, demos)
-            del dist
-            keep = demos[None, :] != episode[qs][:, None]
-            support[qs] = keep.sum(axis=1)
-            if not leave_one_out:
-                keep = np.ones_like(keep)
-            ok = support[qs] > 0
-            q = qs[ok]
-            near_s, near_a = _project_on_path(scaled[q], nearest[ok], state, action, scaled, episode)
-            alpha_a[q] = _masked_median(near_a, keep[ok])
-            alpha_s[q] = _masked_median(near_s, keep[ok])
+    buffers: dict[str, np.ndarray] = {}
+
+    def match(path: _Path, query_x: np.ndarray, nearest: np.ndarray, keep: np.ndarray, q: np.ndarray) -> None:
+        near_s, near_a = path.project(query_x, nearest)
+        alpha_a[q] = _masked_median(near_a, keep)
+        alpha_s[q] = _masked_median(near_s, keep)
+
+    # the matrix products stay on this thread (their floats would depend on the chunks, not on the pool);
+    # the polyline matching and the medians of each block of queries run on the pool, into disjoint rows
+    with ThreadPoolExecutor(_THREADS) as pool:
+        pending: deque[Future] = deque()
+        for b in np.flatnonzero(count):
+            queries = order[bounds[b] : bounds[b + 1]]
+            cand = order[bounds[max(b - window, 0)] : bounds[min(b + window, bins - 1) + 1]]
+            demos = np.unique(episode[cand])
+            if demos.size < 2:
+                continue
+            if demos.size > max_demos + 1:
+                rng = np.random.default_rng([seed, int(b)])
+                demos = np.sort(rng.choice(demos, max_demos + 1, replace=False))
+                cand = cand[np.isin(episode[cand], demos)]
+            owner = np.searchsorted(demos, episode[cand])
+            # padded (demos x candidates) table of frame indices
+            per = np.bincount(owner, minlength=demos.size)
+            sort = np.argsort(owner, kind="stable")
+            slot = np.arange(cand.size) - np.repeat(np.r_[0, np.cumsum(per)[:-1]], per)
+            table = np.full((demos.size, per.max()), -1)
+            table[owner[sort], slot] = cand[sort]
+            path = _Path(table, state, action, scaled, episode)
+            # |c|^2, +inf in the padding slots: the distance there is +inf, never the nearest
+            cand_sq = np.where(table.ravel() >= 0, np.sum(path.x**2, axis=1), np.inf)
+            chunk = max(1, block // max(path.x.shape[0], demos.size * max(scaled.shape[1], d_a)))
+            first_slot = np.arange(demos.size) * table.shape[1]
+            for lo in range(0, len(queries), chunk):
+                qs = queries[lo : lo + chunk]
+                query_x = scaled[qs]
+                # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product per chunk, into reused buffers
+                shape = (len(qs), path.x.shape[0])
+                dist, cross = _buffer(buffers, "dist", shape), _buffer(buffers, "cross", shape)
+                np.add(np.sum(query_x**2, axis=1)[:, None], cand_sq[None, :], out=dist)
+                np.matmul(2.0 * query_x, path.x.T, out=cross)
+                np.subtract(dist, cross, out=dist)
+                nearest = np.argmin(dist.reshape(len(qs), demos.size, -1), axis=2)
+                nearest += first_slot  # (q, demos): the slot of each demo's nearest frame
+                keep = demos[None, :] != episode[qs][:, None]
+                support[qs] = keep.sum(axis=1)
+                if not leave_one_out:
+                    keep = np.ones_like(keep)
+                ok = np.flatnonzero(support[qs] > 0)
+                for s0 in range(0, ok.size, _PROJECT_QUERIES):  # cache-sized blocks of the chunk's queries
+                    rows = ok[s0 : s0 + _PROJECT_QUERIES]
+                    pending.append(
+                        pool.submit(match, path, query_x[rows], nearest[rows], keep[rows], qs[rows])
+                    )
+                while len(pending) > 4 * _THREADS:  # bounded look-ahead of the distances over the matching
+                    pending.popleft().result()
+        for future in pending:
+            future.result()
     return alpha_a, alpha_s, support
 
 
-def _project_on_path(
-    query: np.ndarray,
-    nearest: np.ndarray,
-    state: np.ndarray,
-    action: np.ndarray,
-    scaled: np.ndarray,
-    episode: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closest point of each other demo's *polyline* to the query (not only its nearest frame).
+def _buffer(buffers: dict[str, np.ndarray], name: str, shape: tuple[int, int]) -> np.ndarray:
+    """A reused scratch array of ``shape`` (a fresh large array costs its page faults on every chunk)."""
+    size = shape[0] * shape[1]
+    if buffers.get(name) is None or buffers[name].size < size:
+        buffers[name] = np.empty(size)
+    return buffers[name][:size].reshape(shape)
 
-    For the nearest frame u of demo j, the query is projected on the segments (u-1, u) and (u, u+1) of the
-    same demo; the closer projection gives the matched state and the linearly interpolated action. This
-    removes the frame-spacing jitter of the nearest-frame match (a smooth anchor along the path).
 
-    Args:
-        query: (q, d_x) scaled query states; nearest: (q, D) nearest frame per other demo.
+class _Path:
+    """The candidate frames of one bin window (slots of a padded table) and their two polyline segments.
 
-    Returns:
-        (q, D, d_x) matched states and (q, D, d_a) matched actions (original units).
+    Everything that depends on the candidate alone (its state, action and scaled state, the segments to
+    the previous and next frame of its demo and their squared lengths) is gathered once per bin into small
+    arrays indexed by slot, so that matching a chunk of queries gathers from a few hundred kB instead of
+    the whole dataset.
     """
-    n = len(episode)
-    base_x = scaled[nearest]
-    best_s, best_a = state[nearest], action[nearest]
-    offset = query[:, None, :] - base_x
-    base_d = np.einsum("qjd,qjd->qj", offset, offset)
-    best_d = base_d.copy()
-    for step in (1, -1):
-        other = np.clip(nearest + step, 0, n - 1)
-        valid = (episode[other] == episode[nearest]) & (other != nearest)
-        seg = scaled[other] - base_x
-        length2 = np.einsum("qjd,qjd->qj", seg, seg)
-        dot = np.einsum("qjd,qjd->qj", offset, seg)
-        t = np.where(valid & (length2 > 0), np.clip(dot / np.where(length2 > 0, length2, 1.0), 0.0, 1.0), 0.0)
-        dist = base_d - 2.0 * t * dot + t**2 * length2  # ||offset - t seg||^2
-        rows = np.nonzero(dist < best_d)
-        if rows[0].size:
-            u, v, tt = nearest[rows], other[rows], t[rows][:, None]
-            best_s[rows] = state[u] + tt * (state[v] - state[u])
-            best_a[rows] = action[u] + tt * (action[v] - action[u])
-            best_d[rows] = dist[rows]
-    return best_s, best_a
+
+    def __init__(
+        self,
+        table: np.ndarray,
+        state: np.ndarray,
+        action: np.ndarray,
+        scaled: np.ndarray,
+        episode: np.ndarray,
+    ) -> None:
+        frame = np.maximum(table, 0).ravel()
+        n = len(episode)
+        self.x = scaled[frame]  # (slots, d_x)
+        self.s, self.a = state[frame], action[frame]
+        self.steps: list[tuple[np.ndarray, ...]] = []
+        for step in (1, -1):
+            other = np.clip(frame + step, 0, n - 1)
+            valid = (episode[other] == episode[frame]) & (other != frame)
+            seg = scaled[other] - self.x
+            length2 = np.einsum("qd,qd->q", seg, seg)
+            usable = valid & (length2 > 0)
+            divisor = np.where(length2 > 0, length2, 1.0)
+            self.steps.append((usable, seg, length2, divisor, state[other] - self.s, action[other] - self.a))
+
+    def project(self, query: np.ndarray, nearest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest point of each other demo's *polyline* to the query (not only its nearest frame).
+
+        For the nearest frame u of demo j, the query is projected on the segments (u-1, u) and (u, u+1)
+        of the same demo; the closer projection gives the matched state and the linearly interpolated
+        action. This removes the frame-spacing jitter of the nearest-frame match (a smooth anchor along
+        the path).
+
+        Args:
+            query: (q, d_x) scaled query states; nearest: (q, D) slot of the nearest frame per other demo.
+
+        Returns:
+            (q, D, d_x) matched states and (q, D, d_a) matched actions (original units).
+        """
+        take = np.take
+        offset = query[:, None, :] - take(self.x, nearest, axis=0)
+        base_d = np.einsum("qjd,qjd->qj", offset, offset)
+        best_d = base_d.copy()
+        best_s, best_a = take(self.s, nearest, axis=0), take(self.a, nearest, axis=0)
+        base_s, base_a = best_s.copy(), best_a.copy()
+        for usable, seg, length2_slot, divisor, ds, da in self.steps:
+            length2 = take(length2_slot, nearest)
+            dot = np.einsum("qjd,qjd->qj", offset, take(seg, nearest, axis=0))
+            t = np.where(take(usable, nearest), np.clip(dot / take(divisor, nearest), 0.0, 1.0), 0.0)
+            dist = base_d - 2.0 * t * dot + t**2 * length2  # ||offset - t seg||^2
+            closer = dist < best_d
+            if closer.any():
+                where = closer[:, :, None]
+                np.copyto(best_s, base_s + t[:, :, None] * take(ds, nearest, axis=0), where=where)
+                np.copyto(best_a, base_a + t[:, :, None] * take(da, nearest, axis=0), where=where)
+                np.copyto(best_d, dist, where=closer)
+        return best_s, best_a
 
 
 @dataclass
@@ -300,42 +360,66 @@ def window_mean(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndar
     end = np.repeat(starts + lengths, lengths)  # exclusive
     idx = np.arange(len(episode))
     lo, hi = np.maximum(idx - h, start), np.minimum(idx + h + 1, end)
-    csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+    csum = np.zeros((len(values) + 1,) + values.shape[1:])
+    np.cumsum(values, axis=0, out=csum[1:])
     count = (hi - lo).reshape((-1,) + (1,) * (values.ndim - 1))
-    return (csum[hi] - csum[lo]) / count
+    out = np.empty(values.shape)
+    for rows in _row_blocks(len(values), int(np.prod(values.shape[1:], dtype=np.int64))):
+        out[rows] = (csum[hi[rows]] - csum[lo[rows]]) / count[rows]
+    return out
 
 
 def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
     """Running median of (N,) or (N, d) ``values`` over a centred window, truncated at demo ends.
 
-    Frames must be sorted by (episode, frame); coordinate-wise for 2-D input. Each frame's window is one
-    row of an (N, window) block (chunked to bound memory), sorted with NaN outside the demo. NaN values
-    are missing: the median is over the finite values of the window (NaN where there are none).
+    Frames must be sorted by (episode, frame); coordinate-wise for 2-D input; an even window is widened
+    by one frame (centred). NaN values are missing: the median is over the finite values of the window
+    (NaN where there are none). Frames whose whole window lies inside the demo and is finite take the
+    middle order statistic from SciPy's 1-D rank filter, one pass per column; the rest (the first and last
+    ``window // 2`` frames of a demo, windows with a NaN) sort their window, padded with NaN outside the
+    demo. Both give the same floats (an order statistic is a value of the window).
     """
     if window <= 1:
         return values.copy()
+    from scipy.ndimage import median_filter
+
     flat = values.reshape(len(values), -1)
+    n, d = flat.shape
     h = window // 2
+    width = 2 * h + 1
+    dtype = np.where(True, flat[:0], np.nan).dtype  # what the NaN padding promotes the values to
     starts, lengths = episode_runs(episode)
-    start = np.repeat(starts, lengths)
-    end = np.repeat(starts + lengths, lengths)
-    offsets = np.arange(-h, h + 1)
-    out = np.empty_like(flat, dtype=np.float64)
-    step = max(1, _WINDOW_ELEMENTS // (window * flat.shape[1]))
-    for c0 in range(0, len(flat), step):  # chunks of frames, not single frames
-        idx = np.arange(c0, min(c0 + step, len(flat)))
-        nb = idx[:, None] + offsets[None, :]
-        inside = (nb >= start[idx, None]) & (nb < end[idx, None])
-        block = np.where(inside[:, :, None], flat[np.clip(nb, 0, len(flat) - 1)], np.nan)
-        ordered = np.sort(block, axis=1)  # NaN last
-        m = np.isfinite(block).sum(axis=1)  # (chunk, d)
-        rows = np.arange(len(idx))[:, None]
-        cols = np.arange(flat.shape[1])[None, :]
-        lo, hi = np.maximum(m - 1, 0) // 2, m // 2
-        med = 0.5 * (
-            ordered[rows, np.minimum(lo, window - 1), cols] + ordered[rows, np.minimum(hi, window - 1), cols]
-        )
-        out[idx] = np.where(m > 0, med, np.nan)
+    at = np.arange(n) - np.repeat(starts, lengths)  # frame position within its demo
+    full = (at >= h) & (at < np.repeat(lengths, lengths) - h)
+    missing = np.r_[0, np.cumsum(~np.isfinite(flat).all(axis=1))]
+    idx = np.flatnonzero(full)
+    fast = idx[missing[idx + h + 1] == missing[idx - h]]
+    out = np.empty((n, d))
+    if fast.size:
+        for j in range(d):
+            column = np.array(flat[:, j], dtype=dtype)
+            column[~np.isfinite(column)] = 0.0  # a NaN corrupts the filter's running order beyond its window
+            out[fast, j] = median_filter(column, size=width, mode="nearest")[fast]
+    sorted_here = np.ones(n, dtype=bool)
+    sorted_here[fast] = False
+    slow = np.flatnonzero(sorted_here)
+    if slow.size:
+        run = np.repeat(np.arange(len(starts)), lengths)
+        pos = np.arange(n) + h * (2 * run + 1)  # row of each frame in the NaN-padded demos
+        padded = np.full((n + 2 * h * len(starts), d), np.nan, dtype=dtype)
+        padded[pos] = flat
+        windows = np.lib.stride_tricks.sliding_window_view(padded, width, axis=0)  # (rows, d, width)
+        step = max(1, _WINDOW_ELEMENTS // (width * d))
+        cols = np.arange(d)[None, :]
+        for c0 in range(0, slow.size, step):  # chunks of frames, not single frames
+            rows = slow[c0 : c0 + step]
+            block = windows[pos[rows] - h]  # (chunk, d, width), each window contiguous
+            m = np.isfinite(block).sum(axis=2)
+            block.sort(axis=2)  # NaN last
+            lo, hi = np.maximum(m - 1, 0) // 2, m // 2
+            k = np.arange(len(rows))[:, None]
+            med = 0.5 * (block[k, cols, lo] + block[k, cols, hi])
+            out[rows] = np.where(m > 0, med, np.nan)
     return out.reshape(values.shape)
 
 
@@ -360,6 +444,34 @@ def loo_spread(
 
 def _pooled(values: np.ndarray, bin_index: np.ndarray, episode: np.ndarray, bins: int) -> LooStats:
     return pooled_statistics(values, bin_index, bins)
+
+
+def _keep_label(anchor: np.ndarray, supported: np.ndarray, label: np.ndarray) -> np.ndarray:
+    """``np.where(supported[:, None], np.nan_to_num(anchor), label)``, written into ``anchor``."""
+    np.nan_to_num(anchor, copy=False)
+    np.copyto(anchor, label, where=~supported[:, None])
+    return anchor
+
+
+def _row_blocks(n: int, d: int) -> list[slice]:
+    step = max(1, _WINDOW_ELEMENTS // max(d, 1))
+    return [slice(lo, min(lo + step, n)) for lo in range(0, n, step)]
+
+
+def _step(values: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+    """values[nxt] - values[nxt - 1] (first differences at rows ``nxt``), in blocks of rows."""
+    out = np.empty((nxt.size, values.shape[1]))
+    for rows in _row_blocks(*out.shape):
+        np.subtract(values[nxt[rows]], values[nxt[rows] - 1], out=out[rows])
+    return out
+
+
+def _row_norms(values: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(values, axis=1)`` in blocks of rows (the same floats, no (N, d) temporary)."""
+    out = np.empty(len(values))
+    for rows in _row_blocks(*values.shape):
+        out[rows] = np.linalg.norm(values[rows], axis=1)
+    return out
 
 
 def state_consensus(
@@ -404,27 +516,31 @@ def state_consensus(
     The z of a frame is always judged against the other demos' frames of its bin, computed the same way
     (their own anchors and the same pooling), so the calibration holds whatever the dimension.
     """
-    if anchor == "state" and align == "nearest":  # action_stats is not read: the pipeline need not form it
-        raw_a, raw_s, support = aligned_statistics(
+    if anchor == "state" and align == "nearest":  # the phase-bin statistics are not read at all
+        alpha_a, alpha_s, support = aligned_statistics(
             state, action, bin_index, episode, bins, align_window, leave_one_out, align_max_demos, seed
         )
+        supported = support > 0
+        _keep_label(alpha_a, supported, action)  # in place: these arrays are ours
+        _keep_label(alpha_s, supported, state)
     else:
-        raw_a, raw_s, support = action_stats.anchor, None, action_stats.support
-    supported = support > 0
-    alpha_a = np.where(supported[:, None], np.nan_to_num(raw_a), action)
+        support = action_stats.support
+        supported = support > 0
+        alpha_a = np.where(supported[:, None], np.nan_to_num(action_stats.anchor), action)
+        alpha_s = None
     gain = None
     if anchor == "state":
-        if raw_s is None:
+        if alpha_s is None:
             fn = loo_fn if leave_one_out else _pooled
-            raw_s = fn(state, bin_index, episode, bins).anchor
-        alpha_s = np.where(supported[:, None], np.nan_to_num(raw_s), state)
-        dx, da = state - alpha_s, action - alpha_a
+            alpha_s = _keep_label(fn(state, bin_index, episode, bins).anchor, supported, state)
+        dx = np.subtract(state, alpha_s, out=alpha_s)  # alpha_s is not needed again
+        da = action - alpha_a
         if gain_fit == "difference":
             # first differences within demos: a constant slip bias (and a slow pace) cancels, so the fit sees
             # how the command changes as the state error changes, not which frames happen to be biased
             same = np.r_[episode[1:] == episode[:-1], False] & supported & np.r_[supported[1:], False]
             nxt = np.flatnonzero(same) + 1
-            g = robust_gain(dx[nxt] - dx[nxt - 1], da[nxt] - da[nxt - 1], ridge=gain_ridge, tukey_c=tukey_c)
+            g = robust_gain(_step(dx, nxt), _step(da, nxt), ridge=gain_ridge, tukey_c=tukey_c)
         else:
             g = robust_gain(dx[supported], da[supported], ridge=gain_ridge, tukey_c=tukey_c)
         if gain_scope == "per_bin":
@@ -434,14 +550,16 @@ def state_consensus(
             a_hat = alpha_a + np.einsum("nax,nx->na", gain[bin_index], dx)
         else:
             gain = g
-            a_hat = alpha_a + dx @ g.T
-        a_hat = np.where(supported[:, None], a_hat, action)
+            fit = dx @ g.T
+            a_hat = np.add(alpha_a, fit, out=fit)
+        del dx, da
+        np.copyto(a_hat, action, where=~supported[:, None])
     else:
         a_hat = alpha_a
     error = action - a_hat
     usable = supported.copy()  # frames that may inform the demo's own slow baselines (pace, detrend)
     if baseline_exclude > 0 and (pace_window > 1 or detrend_window > 1):
-        r0 = np.linalg.norm(error, axis=1)
+        r0 = _row_norms(error)
         med0, mad0 = loo_spread(r0, bin_index, episode, bins, leave_one_out, loo_fn)
         z0 = np.maximum(r0 - np.nan_to_num(med0), 0.0) / (np.nan_to_num(mad0) + eps)
         usable &= ~(z0 > baseline_exclude)  # a first-pass suspect does not set the demo's own baseline
@@ -451,15 +569,19 @@ def state_consensus(
         floor = (0.1 * np.median(np.sqrt(norm2[supported]))) ** 2 if supported.any() else 1.0
         ratio = np.where(usable, np.sum(error * base, axis=1) / (norm2 + floor + 1e-300), np.nan)
         rho = np.nan_to_num(window_median(ratio, episode, pace_window))
-        a_hat = np.where(supported[:, None], a_hat + rho[:, None] * base, action)
-        error = action - a_hat
+        paced = np.multiply(rho[:, None], base)
+        a_hat = _keep_label(np.add(a_hat, paced, out=paced), supported, action)
+        np.subtract(action, a_hat, out=error)
+        del base, paced
+    del alpha_a
     if detrend_window > 1:  # keep the demo's own slow departure in the anchor: a - error stays the target
         trend = window_median(np.where(usable[:, None], error, np.nan), episode, detrend_window)
-        error = error - np.nan_to_num(trend)
-        a_hat = np.where(supported[:, None], action - error, action)
+        np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
+        del trend
+        a_hat = _keep_label(np.subtract(action, error), supported, action)
     if pool == "residual" and z_window > 1:
         error = window_mean(error, episode, z_window)
-    residual = np.linalg.norm(error, axis=1)
+    residual = _row_norms(error)
     med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out, loo_fn)
     ok = supported & np.isfinite(med)
     z = np.where(ok, np.maximum(residual - np.nan_to_num(med), 0.0) / (np.nan_to_num(mad) + eps), 0.0)

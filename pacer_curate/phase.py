@@ -29,6 +29,11 @@ DTW_CHUNK_ELEMENTS = 4_000_000
 """Cost entries (demos x frames x reference frames) aligned at once: bounds the aligned phase's memory."""
 EARLY_STOP_EVERY, EARLY_STOP_PAIRS = 25, 4096
 """With --phase-early-stop: check the held-out pair loss every this many Adam steps, on this many pairs."""
+SCORE_ROWS = 8192
+"""Frames scored per forward pass of g_psi: 2-3x faster than one batch and without the (N, hidden)
+activations of all frames at once (1M x 64 float32 = 256 MB per layer). The same floats as one batch as
+long as it is a multiple of the matmul kernels' row tile (a row's float depends on whether it falls in a
+full tile or the remainder: a block size of 257 changes the last bit of some rows), hence a power of 2."""
 
 
 def time_phase(episode: np.ndarray, horizon: int | None = None) -> np.ndarray:
@@ -145,7 +150,8 @@ def ranking_scores(
                     break
                 previous = misordered
         with torch.no_grad():
-            score = scorer(xt).squeeze(-1).double().numpy()
+            blocks = [scorer(xt[i : i + SCORE_ROWS]).squeeze(-1) for i in range(0, len(xt), SCORE_ROWS)]
+            score = torch.cat(blocks).double().numpy()
     finally:
         torch.set_num_threads(threads)
     return score

@@ -189,6 +189,23 @@ def oscillation_turns(z: np.ndarray, episode: np.ndarray) -> np.ndarray:
     return turns
 
 
+GEOMETRY_ELEMENTS = 4_000_000
+"""Values (frames x d) of the distances to the demo's start formed at once in :func:`state_geometry`."""
+
+
+def _demo_blocks(lengths: np.ndarray, d: int, elements: int) -> list[slice]:
+    """Consecutive runs of whole demos of at most ``elements`` values (d per frame; one demo at least)."""
+    blocks, lo, size = [], 0, 0
+    for k, n in enumerate(lengths):
+        if size and size + n * d > elements:
+            blocks.append(slice(lo, k))
+            lo, size = k, 0
+        size += n * d
+    if len(lengths):
+        blocks.append(slice(lo, len(lengths)))
+    return blocks
+
+
 def state_geometry(state: np.ndarray, episode: np.ndarray) -> dict:
     """Seam, revisit and periodicity measurements of the state alone (independent of any phase).
 
@@ -205,7 +222,14 @@ def state_geometry(state: np.ndarray, episode: np.ndarray) -> dict:
     edge = np.maximum(1, np.round(0.02 * lengths).astype(np.int64))
     first = (cum[starts + edge] - cum[starts]) / edge[:, None]
     last = (cum[ends] - cum[ends - edge]) / edge[:, None]
-    excursion = np.maximum.reduceat(np.linalg.norm(z - np.repeat(first, lengths, axis=0), axis=1), starts)
+    del cum  # (N, d): the largest array here besides z
+    excursion = np.empty(len(starts))
+    for block in _demo_blocks(
+        lengths, z.shape[1], GEOMETRY_ELEMENTS
+    ):  # bounds the (frames, d) distances to the start
+        rows = slice(starts[block.start], ends[block.stop - 1])
+        far = np.linalg.norm(z[rows] - np.repeat(first[block], lengths[block], axis=0), axis=1)
+        excursion[block] = np.maximum.reduceat(far, starts[block] - starts[block.start])
     valid = (lengths >= 3) & (excursion > 1e-12)
     seam = np.where(valid, np.linalg.norm(last - first, axis=1) / np.where(valid, excursion, 1.0), 1.0)
 

@@ -94,6 +94,22 @@ def test_windowed_mean_and_median_match_per_frame_loops(rng: np.random.Generator
             np.testing.assert_allclose(med[t], np.median(values[rows], axis=0), atol=1e-12)
 
 
+@pytest.mark.parametrize("window", [2, 9, 41])
+def test_windowed_median_is_exact_on_long_demos_with_missing_values(rng: np.random.Generator, window) -> None:
+    """Interior frames go through the rank filter, demo ends and NaN windows through the sort: same floats."""
+    episode = np.repeat(np.arange(4), [150, 30, 3, 90])
+    values = rng.normal(size=(len(episode), 3))
+    values[rng.random(values.shape) < 0.01] = np.nan
+    med = window_median(values, episode, window)
+    h = window // 2
+    for t in range(len(episode)):
+        rows = [u for u in range(t - h, t + h + 1) if 0 <= u < len(episode) and episode[u] == episode[t]]
+        for j in range(3):
+            finite = values[rows, j][np.isfinite(values[rows, j])]
+            expected = np.median(finite) if finite.size else np.nan
+            np.testing.assert_array_equal(med[t, j], expected)
+
+
 def _aligned(d, **kw):
     bins = 12
     phase = d.frame_index / np.maximum(np.bincount(d.episode_index)[d.episode_index] - 1, 1)

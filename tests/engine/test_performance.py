@@ -135,3 +135,17 @@ def test_written_dataset_has_the_reference_writers_bytes(tmp_path, monkeypatch):
     fast, reference = _tree(tmp_path / "fast"), _tree(tmp_path / "reference")
     assert len([p for p in fast if p.startswith("data/")]) >= 3
     assert fast == reference
+
+
+def test_phase_scores_frames_in_blocks_with_the_floats_of_one_batch(monkeypatch, rng):
+    from pacer_curate import phase
+    from pacer_curate.config import PhaseConfig
+
+    state = rng.normal(size=(3000, 5)).cumsum(axis=0)
+    episode = np.repeat(np.arange(10), 300)
+    config = PhaseConfig(steps=5, pairs_per_step=64)
+    monkeypatch.setattr(phase, "SCORE_ROWS", 10**9)
+    one_batch = phase.ranking_scores(state, episode, config, seed=3)
+    for rows in (256, 1024):  # not divisors of 3000: a short last block, as at any N
+        monkeypatch.setattr(phase, "SCORE_ROWS", rows)
+        assert np.array_equal(phase.ranking_scores(state, episode, config, seed=3), one_batch)

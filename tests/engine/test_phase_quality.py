@@ -69,6 +69,17 @@ def test_state_geometry_finds_seams_revisits_and_periodicity():
     }
 
 
+def test_state_geometry_in_blocks_of_demos_gives_the_floats_of_one_block(monkeypatch, rng):
+    from pacer_curate import phase_quality
+
+    episode = np.repeat(np.arange(7), [50, 3, 120, 1, 80, 40, 9])
+    state = rng.normal(size=(len(episode), 3)).cumsum(axis=0)
+    whole = state_geometry(state, episode)
+    monkeypatch.setattr(phase_quality, "GEOMETRY_ELEMENTS", 200)  # several demos per block, or one
+    blocked = state_geometry(state, episode)
+    assert all(np.array_equal(whole[k], blocked[k], equal_nan=True) for k in whole)
+
+
 def test_every_run_reports_a_json_serialisable_phase_quality_per_group():
     demos = make_demos(n_demos=6, dim=2, frames=(50, 70), seed=1)
     group = (demos.episode_index >= 3).astype(int)
