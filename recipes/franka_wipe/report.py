@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -282,7 +281,8 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
             t = r.get("train_s")
             took = f", {t:.0f} s" if t else ""
             lines.append(f"- {name} ({r['steps']} steps, batch {r['batch']}{took}):")
-            lines.append(f"  `{r['command'].replace(str(Path(sys.executable).parent) + '/', '')}`")
+            exe, _, args = r["command"].partition(" ")  # the program by name, wherever it was installed
+            lines.append(f"  `{Path(exe).name} {args}`")
     recorded = [r["train_s"] for res in result["results"].values() for r in res if r.get("train_s")]
     n_runs = sum(len(res) for res in result["results"].values())
     lines += [
