@@ -178,7 +178,8 @@ class Runner:
     def curate(self) -> dict:
         """`pacer-curate` once per PACER row (the paper's row always: the baselines train on its dataset).
 
-        Returns {row: detection metrics + the phase method and its quality verdict}.
+        Returns {row: detection metrics (w < 0.5 against the ground-truth perturbation mask, from the run
+        record) + the phase method and its quality verdict}.
         """
         from pacer_curate.curation import CurationReport
 
@@ -194,20 +195,12 @@ class Runner:
                 self.log(f"curate: pacer-curate {shlex.join(self.curate_options(method))}")
                 cmd = [str(exe), str(self.demos_dir), str(curated), "--quiet", *self.curate_options(method)]
                 self.run(cmd, self.work / f"logs/curate_{method}.log")
-            out[method] = {**self.detection(curated), "phase": CurationReport.read(curated).phase_choice}
+            # the run record already holds the trust's detection metrics against `ground_truth.corrupted`
+            record = CurationReport.read(curated)
+            if record.detection is None:
+                raise RuntimeError(f"{curated}: no ground_truth.corrupted column to score the trust against")
+            out[method] = {**record.detection, "phase": record.phase_choice}
         return out
-
-    @staticmethod
-    def detection(curated_dir: Path) -> dict:
-        """PACER's trust against the ground-truth perturbation mask (AUROC, precision/recall at w < 0.5)."""
-        from pacer_curate.dataset_io import read_dataset
-        from pacer_curate.metrics import detection_metrics
-
-        curated = read_dataset(curated_dir)
-        weight = curated.vector("pacer.weight")[:, 0]
-        truth = curated.vector("ground_truth.corrupted")[:, 0] > 0.5
-        metrics = detection_metrics(weight, truth, threshold=0.5)
-        return {k: float(v) for k, v in metrics.items()}
 
     def train(self, n_frames: int) -> dict:
         """`lerobot-train` every method x seed; with `jobs` > 1 several run at once."""
