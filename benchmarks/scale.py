@@ -46,6 +46,7 @@ class Case:
     dims: int
     naive: bool = False
     config: str = "paper"  # a preset of pacer_curate.config.PRESETS: "paper" or "default"
+    jobs: int | None = None  # processes of the aligned consensus (None: every core, the library default)
 
     @property
     def total(self) -> int:
@@ -53,7 +54,8 @@ class Case:
 
     @property
     def label(self) -> str:
-        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}"
+        jobs = "" if self.jobs is None else f":jobs{self.jobs}"
+        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}{jobs}"
 
 
 FULL = [
@@ -73,6 +75,7 @@ FULL = [
     Case("e2e", 200, 180, 14),
     Case("arrays", 1000, 100, 14, config="default"),
     Case("arrays", 1000, 1000, 14, config="default"),
+    Case("arrays", 1000, 1000, 14, config="default", jobs=1),
     Case("arrays", 5000, 200, 14, config="default"),
     Case("e2e", 200, 180, 14, config="default"),
     Case("e2e", 1000, 1000, 14, config="default"),
@@ -256,6 +259,11 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
+def _peak_workers_mb() -> float:
+    """The largest peak RSS of this process's finished children (the forked workers of ``--jobs``)."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
 def _config(quick: bool, name: str = "paper"):
     """The case's configuration: the preset ``name`` (:data:`CONFIGS`); ``quick``: 12 bins and the time
     phase (no torch)."""
@@ -271,7 +279,7 @@ def _imports(quick: bool, lerobot: bool) -> float:
     t0 = time.perf_counter()
     import pacer_curate.pipeline  # noqa: F401
 
-    if not quick:  # torch, and what its first optimiser step imports lazily
+    if not quick:  # torch, and what its first training step imports lazily
         from pacer_curate.config import PhaseConfig
         from pacer_curate.phase import estimate_phase
 
@@ -308,9 +316,12 @@ def run_arrays(case: Case, quick: bool) -> dict:
     cfg = _config(quick, case.config)
     formed = _count_exact_residuals()
     t0 = time.perf_counter()
-    res = pipeline.curate(data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"])
+    res = pipeline.curate(
+        data["state"], data["action"], data["episode"], cfg, frame_index=data["frame"], jobs=case.jobs
+    )
     total = time.perf_counter() - t0
     out = dict(timings=res.timings, total=total, rss_mb=_peak_rss_mb(), rss_imports_mb=base, imports=imports)
+    out["rss_workers_mb"] = _peak_workers_mb()
     pairs = sum(
         np.unique(data["episode"][res.bin == b]).size * int(np.sum(res.bin == b)) for b in range(cfg.bins)
     )
@@ -412,6 +423,7 @@ def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
         total=total,
         rss_mb=_peak_rss_mb(),
         rss_imports_mb=base,
+        rss_workers_mb=_peak_workers_mb(),
         imports=imports,
         memory=memory,
     )
@@ -474,12 +486,14 @@ def _header(*columns: str, text: int = 1) -> list[str]:
 
 def _size(case: Case, r: dict) -> str:
     """The cells shared by both tables: config, frames, demos x frames, dims."""
-    return f"| {case.config} | {case.total:,} | {case.demos} x {case.frames} | {case.dims} "
+    jobs = "" if case.jobs is None else f", `--jobs {case.jobs}`"
+    return f"| {case.config}{jobs} | {case.total:,} | {case.demos} x {case.frames} | {case.dims} "
 
 
 def _speed(case: Case, r: dict) -> str:
-    """frames/s and peak RSS (imports' share)."""
-    return f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}) "
+    """frames/s and peak RSS (imports' share; a forked worker's peak where the run forked one)."""
+    workers = f"; worker {r['rss_workers_mb']:,.0f}" if r.get("rss_workers_mb") else ""
+    return f"| {case.total / r['total']:,.0f} | {r['rss_mb']:,.0f} ({r['rss_imports_mb']:,.0f}){workers} "
 
 
 def render(
@@ -502,7 +516,9 @@ def render(
         f"All figures on this page: `{command}` on {machine}, {when}"
         f"{' (--quick smoke test, not a measurement)' if quick else ''}. Each case ran in a fresh "
         "subprocess; peak RSS is that process's `ru_maxrss` (the imports' share in brackets: Python, numpy, "
-        f"torch for the learned phase, LeRobot for the I/O).{loaded}"
+        "torch for the learned phase, LeRobot for the I/O; after `worker`, the largest peak of the processes "
+        "it forked for the aligned consensus, which counts the parent's pages a worker reads: they are "
+        f"shared, not copied).{loaded}"
     )
     configs = sorted({case.config for case, _ in results}, key=list(CONFIGS).index)
     lines = ["# Performance and scale", "", head, "", "Configurations (the `config` column):", ""]
@@ -594,7 +610,7 @@ def memory_table(results: list[tuple[Case, dict]], config: str = "paper") -> lis
 
 def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, dims: int, config: str):
     for case, r in results:
-        if (case.kind, case.demos, case.frames, case.dims, case.config) == (
+        if case.jobs is None and (case.kind, case.demos, case.frames, case.dims, case.config) == (
             kind,
             demos,
             frames,
@@ -659,6 +675,27 @@ bin per demo:
   arithmetic, so the selected values are the same floats) is formed only inside the window (the 'exact
   residuals formed' column above; `test_large_bins_match_and_touch_few_frames_exactly` bounds it), and
   never as a demos x frames x dims array.
+
+## Where the time goes, and more than one core
+
+* **The learned phase** is a fixed cost of 400 Adam steps on 4096 frames (2 x `pairs_per_step`) plus one
+  scoring pass. Two changes made it 3-5x cheaper with the same floats: the loss saturates on well-ranked
+  pairs and its gradients become subnormal floats, which the CPU handles slowly, so `phase.ranking_scores`
+  flushes subnormals to zero while it trains (and restores the default after); and it steps a hand-written
+  Adam (`phase._Adam`, the arithmetic of `torch.optim.Adam`'s CPU path), because `torch.optim` imports
+  `torch._dynamo` on first use (1-4 s). `tests/engine/test_performance.py` checks both against the
+  reference floats. The paper's fixed step count stays; `--phase-early-stop` (a prefix of the same run)
+  remains an option because it changes the phase.
+* **The aligned consensus** (`default`'s trust stage) is most of the default's time at 1M frames: per phase
+  bin, a distance product between the bin's frames and the candidate frames of at most 33 demos, then a
+  projection on each matched demo's polyline and two coordinate-wise medians. The bins are independent,
+  so `consensus.aligned_statistics` splits them (balanced by queries x candidates) among `--jobs`
+  processes (default: every usable core), forked so they read the inputs without a copy and write their
+  rows into shared memory, one BLAS thread each; the floats do not depend on the split
+  (`tests/engine/test_consensus.py` compares 1, 2, 3 and all cores). Threads did not help here: numpy's
+  kernels on these cache-sized blocks hold the GIL long enough that two threads ran no faster than one.
+  The `default, --jobs 1` row of the arrays table is the same case in one process. `--engine ray` keeps it
+  in the driver (`jobs=1`): forking a Ray driver is not safe.
 
 ## Where the memory goes
 
@@ -746,7 +783,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="tiny cases, a smoke test in seconds")
     parser.add_argument("--no-e2e", action="store_true", help="skip the dataset read+write cases")
     parser.add_argument(
-        "--case", action="append", default=[], help="kind:demos:frames:dims[:paper|default][:naive]"
+        "--case", action="append", default=[], help="kind:demos:frames:dims[:paper|default][:naive][:jobsN]"
     )
     parser.add_argument("--config", choices=sorted(CONFIGS), default=None, help="only this configuration")
     parser.add_argument("--out", type=Path, default=None, help=f"markdown to write (default {DOC})")
@@ -774,7 +811,8 @@ def main(argv: list[str] | None = None) -> None:
         for spec in args.case:
             kind, demos, frames, dims, *flags = spec.split(":")
             config = next((f for f in flags if f in CONFIGS), "paper")
-            cases.append(Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config))
+            jobs = next((int(f[4:]) for f in flags if f.startswith("jobs")), None)
+            cases.append(Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config, jobs))
     if args.no_e2e:
         cases = [c for c in cases if c.kind != "e2e"]
     if args.config:

@@ -175,6 +175,15 @@ def curate_command(
     address: Annotated[
         str | None, _io("With --engine ray: the cluster address (default: start a local one).")
     ] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Processes on this machine for the aligned consensus (default: every usable core; 1: "
+            "this process alone). The output is the same bytes whatever the number.",
+            rich_help_panel=PANELS["engine"],
+        ),
+    ] = None,
     overwrite: Annotated[
         bool, _io("Replace an existing OUT_REPO once the new one is complete.", "--overwrite")
     ] = False,
@@ -228,7 +237,7 @@ def curate_command(
         report = curate_dataset(
             in_path, out_path, config, state_key=state_key, action_key=action_key,
             replace_action=replace_action, pool_tasks=pool_tasks, videos=videos, engine=engine,
-            address=address, overwrite=overwrite,
+            address=address, jobs=jobs, overwrite=overwrite,
             progress=not (quiet or as_json), log=log,
         )  # fmt: skip
         if push_to_hub:

@@ -27,28 +27,31 @@ deterministic; nothing here draws random numbers.
 
 from __future__ import annotations
 
+import mmap
+import multiprocessing
 import os
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits  # a dependency of scikit-learn
 
 from pacer_curate.stats import MAD_SCALE, bin_rows, episode_runs
 from pacer_curate.trust import LooStats, StatsFn, loo_statistics, pooled_statistics, tukey_weight
 
 _WINDOW_ELEMENTS = 4_000_000
 """Bound on the (frames x window x dims) block of a running median."""
-_THREADS = min(4, os.cpu_count() or 1)
-"""Threads that match queries on the polylines while the next distances are computed."""
 _PROJECT_QUERIES = 128
 """Queries matched on the demos' polylines at once (small blocks stay in cache)."""
+_FORK_PAIRS = 5_000_000
+"""(query, candidate) pairs of the aligned statistics below which one process beats forking workers."""
 
 
 def scale_of(values: np.ndarray) -> np.ndarray:
     """Per-column robust scale: 1.4826 MAD, falling back to the std, then to 1 (never 0)."""
-    med = np.median(values, axis=0)
-    mad = MAD_SCALE * np.median(np.abs(values - med), axis=0)
+    columns = np.ascontiguousarray(values.T)  # each column contiguous: medians 1.4-4x faster, same floats
+    med = np.median(columns, axis=1)
+    mad = MAD_SCALE * np.median(np.abs(columns - med[:, None]), axis=1)
+    del columns
     std = values.std(axis=0)
     scale = np.where(mad > 1e-12, mad, std)
     return np.where(scale > 1e-12, scale, 1.0)
@@ -170,6 +173,7 @@ def aligned_statistics(
     max_demos: int = 32,
     seed: int = 0,
     block: int = 1 << 22,
+    jobs: int | None = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame LOO medians of the other demos' frames *nearest in state* (``align='nearest'``).
 
@@ -189,77 +193,184 @@ def aligned_statistics(
     With ``leave_one_out=False`` (the ablation) the frame's own demo votes too, where it is in the voting
     subset (its nearest point is the frame itself).
 
+    ``jobs`` > 1 (None: every usable core) splits the bins among that many processes, forked so that they
+    read the inputs without a copy and write their rows into shared memory; the bins are independent and
+    balanced by queries x candidates, and the result is the same floats whatever the number (numpy's
+    threads do not help here: its small-array kernels hold the GIL).
+
     Returns:
         alpha_a (N, d_a), alpha_s (N, d_x), support (N,) (number of other demos voting; 0 where none: NaN
         rows).
     """
     n, d_a = action.shape
-    alpha_a = np.full((n, d_a), np.nan)
-    alpha_s = np.full(state.shape, np.nan)
-    support = np.zeros(n, dtype=np.int64)
-    scaled = state / scale_of(state)
     count = np.bincount(bin_index, minlength=bins)
-    order = np.argsort(bin_index, kind="stable")
+    tasks = np.flatnonzero(count)
     bounds = np.r_[0, np.cumsum(count)]
-    buffers: dict[str, np.ndarray] = {}
-
-    def match(path: _Path, query_x: np.ndarray, nearest: np.ndarray, keep: np.ndarray, q: np.ndarray) -> None:
-        near_s, near_a = path.project(query_x, nearest)
-        alpha_a[q] = _masked_median(near_a, keep)
-        alpha_s[q] = _masked_median(near_s, keep)
-
-    # the matrix products stay on this thread (their floats would depend on the chunks, not on the pool);
-    # the polyline matching and the medians of each block of queries run on the pool, into disjoint rows
-    with ThreadPoolExecutor(_THREADS) as pool:
-        pending: deque[Future] = deque()
-        for b in np.flatnonzero(count):
-            queries = order[bounds[b] : bounds[b + 1]]
-            cand = order[bounds[max(b - window, 0)] : bounds[min(b + window, bins - 1) + 1]]
-            demos = np.unique(episode[cand])
-            if demos.size < 2:
-                continue
-            if demos.size > max_demos + 1:
-                rng = np.random.default_rng([seed, int(b)])
-                demos = np.sort(rng.choice(demos, max_demos + 1, replace=False))
-                cand = cand[np.isin(episode[cand], demos)]
-            owner = np.searchsorted(demos, episode[cand])
-            # padded (demos x candidates) table of frame indices
-            per = np.bincount(owner, minlength=demos.size)
-            sort = np.argsort(owner, kind="stable")
-            slot = np.arange(cand.size) - np.repeat(np.r_[0, np.cumsum(per)[:-1]], per)
-            table = np.full((demos.size, per.max()), -1)
-            table[owner[sort], slot] = cand[sort]
-            path = _Path(table, state, action, scaled, episode)
-            # |c|^2, +inf in the padding slots: the distance there is +inf, never the nearest
-            cand_sq = np.where(table.ravel() >= 0, np.sum(path.x**2, axis=1), np.inf)
-            chunk = max(1, block // max(path.x.shape[0], demos.size * max(scaled.shape[1], d_a)))
-            first_slot = np.arange(demos.size) * table.shape[1]
-            for lo in range(0, len(queries), chunk):
-                qs = queries[lo : lo + chunk]
-                query_x = scaled[qs]
-                # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product per chunk, into reused buffers
-                shape = (len(qs), path.x.shape[0])
-                dist, cross = _buffer(buffers, "dist", shape), _buffer(buffers, "cross", shape)
-                np.add(np.sum(query_x**2, axis=1)[:, None], cand_sq[None, :], out=dist)
-                np.matmul(2.0 * query_x, path.x.T, out=cross)
-                np.subtract(dist, cross, out=dist)
-                nearest = np.argmin(dist.reshape(len(qs), demos.size, -1), axis=2)
-                nearest += first_slot  # (q, demos): the slot of each demo's nearest frame
-                keep = demos[None, :] != episode[qs][:, None]
-                support[qs] = keep.sum(axis=1)
-                if not leave_one_out:
-                    keep = np.ones_like(keep)
-                ok = np.flatnonzero(support[qs] > 0)
-                for s0 in range(0, ok.size, _PROJECT_QUERIES):  # cache-sized blocks of the chunk's queries
-                    rows = ok[s0 : s0 + _PROJECT_QUERIES]
-                    pending.append(
-                        pool.submit(match, path, query_x[rows], nearest[rows], keep[rows], qs[rows])
-                    )
-                while len(pending) > 4 * _THREADS:  # bounded look-ahead of the distances over the matching
-                    pending.popleft().result()
-        for future in pending:
-            future.result()
+    b = np.arange(bins)
+    cost = (count * (bounds[np.minimum(b + window, bins - 1) + 1] - bounds[np.maximum(b - window, 0)]))[tasks]
+    jobs = min(resolve_jobs(jobs), len(tasks))
+    # worker processes write their bins' rows into memory shared with this one
+    shared = jobs > 1 and cost.sum() >= _FORK_PAIRS
+    alpha_a = _output((n, d_a), np.float64, np.nan, shared)
+    alpha_s = _output(state.shape, np.float64, np.nan, shared)
+    support = _output((n,), np.int64, 0, shared)
+    ctx = _AlignContext(
+        state, action, state / scale_of(state), episode, bin_index, bins, count, window, leave_one_out,
+        max_demos, seed, block, alpha_a, alpha_s, support,
+    )  # fmt: skip
+    if not shared:
+        for task in tasks:
+            ctx.align_bin(int(task))
+        return alpha_a, alpha_s, support
+    # the bins are independent and each one's floats depend on it alone: any split gives the same rows;
+    # split them by their queries x candidates (before subsampling the voters)
+    share = np.minimum((np.cumsum(cost) - cost / 2) / cost.sum() * jobs, jobs - 1).astype(np.int64)
+    groups = [[int(t) for t in tasks[share == j]] for j in range(jobs)]
+    _run_forked(ctx, [g for g in groups if g])
     return alpha_a, alpha_s, support
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Worker processes for ``jobs``: None means every core this process may use (not in the paper)."""
+    if jobs is None:
+        cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+        jobs = len(cores)
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1 (got {jobs}); pass --jobs 1 for this process alone")
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1  # no copy-on-write fork (Windows): this process alone
+    return int(jobs)
+
+
+def _output(shape: tuple[int, ...], dtype: type, fill: float, shared: bool) -> np.ndarray:
+    """An array filled with ``fill``; with ``shared``, in anonymous memory that forked children write."""
+    if not shared:
+        return np.full(shape, fill, dtype=dtype)
+    size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    out: np.ndarray = np.frombuffer(
+        mmap.mmap(-1, max(size, 1)), dtype=dtype, count=int(np.prod(shape))
+    ).reshape(shape)
+    out.fill(fill)
+    return out
+
+
+def _run_forked(ctx: _AlignContext, groups: list[list[int]]) -> None:
+    """Align each group of bins in its own forked process (the first in this one); re-raise a failure.
+
+    An error or an interrupt here stops the children; a child's error is reported in one line.
+    """
+    fork = multiprocessing.get_context("fork")
+    children = []
+    done = False
+    try:
+        for group in groups[1:]:
+            receive, send = fork.Pipe(duplex=False)
+            child = fork.Process(target=_align_child, args=(ctx, group, send), daemon=True)
+            child.start()
+            send.close()
+            children.append((child, receive))
+        with threadpool_limits(1, user_api="blas"):  # the processes fill the cores: one BLAS thread each
+            for b in groups[0]:
+                ctx.align_bin(b)
+        done = True
+    finally:
+        errors = []
+        for child, receive in children:
+            if not done:
+                child.terminate()
+            try:
+                message = receive.recv() if done else ""
+            except EOFError:  # it died without a word (killed, out of memory)
+                message = ""
+            child.join()
+            if child.exitcode != 0:
+                errors.append(message or f"exit code {child.exitcode}")
+    if errors:
+        raise RuntimeError(f"aligned statistics: a worker process failed ({errors[0]}); rerun with --jobs 1")
+
+
+def _align_child(ctx: _AlignContext, group: list[int], send) -> None:
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            for b in group:
+                ctx.align_bin(b)
+        send.send("")
+    except BaseException as err:  # the parent reports it in one line
+        send.send(f"{type(err).__name__}: {err}")
+        raise
+
+
+@dataclass
+class _AlignContext:
+    """The inputs and outputs of :func:`aligned_statistics`, and the work of one phase bin."""
+
+    state: np.ndarray
+    action: np.ndarray
+    scaled: np.ndarray
+    episode: np.ndarray
+    bin_index: np.ndarray
+    bins: int
+    count: np.ndarray
+    window: int
+    leave_one_out: bool
+    max_demos: int
+    seed: int
+    block: int
+    alpha_a: np.ndarray
+    alpha_s: np.ndarray
+    support: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.order = np.argsort(self.bin_index, kind="stable")
+        self.bounds = np.r_[0, np.cumsum(self.count)]
+        self.buffers: dict[str, np.ndarray] = {}
+
+    def align_bin(self, b: int) -> None:
+        """The statistics of the frames of bin ``b`` (written into the output rows of those frames)."""
+        episode, scaled = self.episode, self.scaled
+        queries = self.order[self.bounds[b] : self.bounds[b + 1]]
+        lo, hi = max(b - self.window, 0), min(b + self.window, self.bins - 1)
+        cand = self.order[self.bounds[lo] : self.bounds[hi + 1]]
+        demos = np.unique(episode[cand])
+        if demos.size < 2:
+            return
+        if demos.size > self.max_demos + 1:
+            rng = np.random.default_rng([self.seed, int(b)])
+            demos = np.sort(rng.choice(demos, self.max_demos + 1, replace=False))
+            cand = cand[np.isin(episode[cand], demos)]
+        owner = np.searchsorted(demos, episode[cand])
+        # padded (demos x candidates) table of frame indices
+        per = np.bincount(owner, minlength=demos.size)
+        sort = np.argsort(owner, kind="stable")
+        slot = np.arange(cand.size) - np.repeat(np.r_[0, np.cumsum(per)[:-1]], per)
+        table = np.full((demos.size, per.max()), -1)
+        table[owner[sort], slot] = cand[sort]
+        path = _Path(table, self.state, self.action, scaled, episode)
+        # |c|^2, +inf in the padding slots: the distance there is +inf, never the nearest
+        cand_sq = np.where(table.ravel() >= 0, np.sum(path.x**2, axis=1), np.inf)
+        chunk = max(1, self.block // max(path.x.shape[0], demos.size * max(scaled.shape[1], path.a.shape[1])))
+        first_slot = np.arange(demos.size) * table.shape[1]
+        for lo in range(0, len(queries), chunk):
+            qs = queries[lo : lo + chunk]
+            query_x = scaled[qs]
+            # ||q - c||^2 = |q|^2 + |c|^2 - 2 q.c, one matrix product per chunk, into reused buffers
+            shape = (len(qs), path.x.shape[0])
+            dist, cross = _buffer(self.buffers, "dist", shape), _buffer(self.buffers, "cross", shape)
+            np.add(np.sum(query_x**2, axis=1)[:, None], cand_sq[None, :], out=dist)
+            np.matmul(2.0 * query_x, path.x.T, out=cross)
+            np.subtract(dist, cross, out=dist)
+            nearest = np.argmin(dist.reshape(len(qs), demos.size, -1), axis=2)
+            nearest += first_slot  # (q, demos): the slot of each demo's nearest frame
+            keep = demos[None, :] != episode[qs][:, None]
+            self.support[qs] = keep.sum(axis=1)
+            if not self.leave_one_out:
+                keep = np.ones_like(keep)
+            ok = np.flatnonzero(self.support[qs] > 0)
+            for s0 in range(0, ok.size, _PROJECT_QUERIES):  # cache-sized blocks of the chunk's queries
+                rows = ok[s0 : s0 + _PROJECT_QUERIES]
+                near_s, near_a = path.project(query_x[rows], nearest[rows])
+                self.alpha_a[qs[rows]] = _masked_median(near_a, keep[rows])
+                self.alpha_s[qs[rows]] = _masked_median(near_s, keep[rows])
 
 
 def _buffer(buffers: dict[str, np.ndarray], name: str, shape: tuple[int, int]) -> np.ndarray:
@@ -292,6 +403,7 @@ class _Path:
         self.x = scaled[frame]  # (slots, d_x)
         self.s, self.a = state[frame], action[frame]
         self.steps: list[tuple[np.ndarray, ...]] = []
+        moves_s, moves_a = [], []
         for step in (1, -1):
             other = np.clip(frame + step, 0, n - 1)
             valid = (episode[other] == episode[frame]) & (other != frame)
@@ -299,7 +411,12 @@ class _Path:
             length2 = np.einsum("qd,qd->q", seg, seg)
             usable = valid & (length2 > 0)
             divisor = np.where(length2 > 0, length2, 1.0)
-            self.steps.append((usable, seg, length2, divisor, state[other] - self.s, action[other] - self.a))
+            self.steps.append((usable, seg, length2, divisor))
+            moves_s.append(state[other] - self.s)
+            moves_a.append(action[other] - self.a)
+        # the state and action change along the segment to the next (slots 0 .. S-1) and to the previous
+        # frame (slots S .. 2S-1): one gather for whichever segment a query is projected on
+        self.move_s, self.move_a = np.concatenate(moves_s), np.concatenate(moves_a)
 
     def project(self, query: np.ndarray, nearest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closest point of each other demo's *polyline* to the query (not only its nearest frame).
@@ -307,7 +424,7 @@ class _Path:
         For the nearest frame u of demo j, the query is projected on the segments (u-1, u) and (u, u+1)
         of the same demo; the closer projection gives the matched state and the linearly interpolated
         action. This removes the frame-spacing jitter of the nearest-frame match (a smooth anchor along
-        the path).
+        the path). The segment is chosen first and the state and action interpolated once, on it.
 
         Args:
             query: (q, d_x) scaled query states; nearest: (q, D) slot of the nearest frame per other demo.
@@ -318,20 +435,24 @@ class _Path:
         take = np.take
         offset = query[:, None, :] - take(self.x, nearest, axis=0)
         base_d = np.einsum("qjd,qjd->qj", offset, offset)
-        best_d = base_d.copy()
-        best_s, best_a = take(self.s, nearest, axis=0), take(self.a, nearest, axis=0)
-        base_s, base_a = best_s.copy(), best_a.copy()
-        for usable, seg, length2_slot, divisor, ds, da in self.steps:
+        best_d, best_t = base_d.copy(), np.zeros_like(base_d)
+        moved = np.zeros(nearest.shape, dtype=bool)  # projected on a segment, not at the frame itself
+        move = nearest.copy()  # the row of self.move_s / self.move_a of the chosen segment
+        for k, (usable, seg, length2_slot, divisor) in enumerate(self.steps):
             length2 = take(length2_slot, nearest)
             dot = np.einsum("qjd,qjd->qj", offset, take(seg, nearest, axis=0))
             t = np.where(take(usable, nearest), np.clip(dot / take(divisor, nearest), 0.0, 1.0), 0.0)
             dist = base_d - 2.0 * t * dot + t**2 * length2  # ||offset - t seg||^2
             closer = dist < best_d
-            if closer.any():
-                where = closer[:, :, None]
-                np.copyto(best_s, base_s + t[:, :, None] * take(ds, nearest, axis=0), where=where)
-                np.copyto(best_a, base_a + t[:, :, None] * take(da, nearest, axis=0), where=where)
-                np.copyto(best_d, dist, where=closer)
+            np.copyto(best_d, dist, where=closer)
+            np.copyto(best_t, t, where=closer)
+            np.copyto(move, nearest + k * len(self.x), where=closer)
+            moved |= closer
+        best_s, best_a = take(self.s, nearest, axis=0), take(self.a, nearest, axis=0)
+        if moved.any():
+            where, t = moved[:, :, None], best_t[:, :, None]
+            np.copyto(best_s, best_s + t * take(self.move_s, move, axis=0), where=where)
+            np.copyto(best_a, best_a + t * take(self.move_a, move, axis=0), where=where)
         return best_s, best_a
 
 
@@ -500,6 +621,7 @@ def state_consensus(
     eps: float = 1e-6,
     tukey_c: float = 4.685,
     loo_fn: StatsFn = loo_statistics,
+    jobs: int | None = 1,
 ) -> Consensus:
     """Anchor, residual and centred z of every frame (frames sorted by (episode, frame)); not in the paper.
 
@@ -512,13 +634,23 @@ def state_consensus(
         gain_ridge: ridge of the global G (see :func:`robust_gain`); gain_prior: shrinkage of G_b to G.
         z_window: frames of the pooling window (odd; 1 = per-frame evidence as in the paper).
         pool: ``residual`` (norm of the windowed mean residual vector) or ``median`` (running median of z).
+        jobs: processes for the aligned statistics (see :func:`aligned_statistics`; None: every core).
 
     The z of a frame is always judged against the other demos' frames of its bin, computed the same way
     (their own anchors and the same pooling), so the calibration holds whatever the dimension.
     """
     if anchor == "state" and align == "nearest":  # the phase-bin statistics are not read at all
         alpha_a, alpha_s, support = aligned_statistics(
-            state, action, bin_index, episode, bins, align_window, leave_one_out, align_max_demos, seed
+            state,
+            action,
+            bin_index,
+            episode,
+            bins,
+            align_window,
+            leave_one_out,
+            align_max_demos,
+            seed,
+            jobs=jobs,
         )
         supported = support > 0
         _keep_label(alpha_a, supported, action)  # in place: these arrays are ours
@@ -619,6 +751,7 @@ def curate_consensus(
     stats: LooStats,
     cfg,
     loo_fn: StatsFn = loo_statistics,
+    jobs: int | None = 1,
 ) -> Consensus:
     """The trust stage of the pipeline for the options of this module (frames sorted by (episode, frame)).
 
@@ -653,6 +786,7 @@ def curate_consensus(
         eps=cfg.eps,
         tukey_c=cfg.tukey_c,
         loo_fn=loo_fn,
+        jobs=jobs,
     )
     con.weight = consensus_weight(
         np.maximum(con.z - cfg.z_deadzone, 0.0), con.support, cfg.tukey_c, cfg.w_min

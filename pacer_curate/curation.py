@@ -173,6 +173,7 @@ def curate_dataset(
     videos: str = "auto",
     engine: str = "local",
     address: str | None = None,
+    jobs: int | None = None,
     overwrite: bool = False,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
@@ -193,6 +194,8 @@ def curate_dataset(
         engine: ``local`` (this process) or ``ray`` (the exact LOO statistics in Ray tasks, same result:
             :mod:`pacer_curate.ray_engine`; needs ``pip install pacer-curate[ray]``), on the cluster at
             ``address`` (default: a local one).
+        jobs: processes on this machine for the aligned consensus (None: every usable core; the output is
+            the same bytes whatever the number).
         overwrite: replace an existing OUT, only once the new one is complete.
         progress: progress bars on long stages.
         log: called with one-line status messages (warnings start with ``"warning: "``).
@@ -251,12 +254,14 @@ def curate_dataset(
             from pacer_curate.ray_engine import curate_ray
 
             res = curate_ray(
-                state, action, episode, config, group=group, frame_index=frame_index, address=address
-            )
+                state, action, episode, config, group=group, frame_index=frame_index, address=address,
+                jobs=jobs,
+            )  # fmt: skip
         elif engine == "local":
             res = curate(
-                state, action, episode, config=config, group=group, frame_index=frame_index, progress=progress
-            )
+                state, action, episode, config=config, group=group, frame_index=frame_index,
+                progress=progress, jobs=jobs,
+            )  # fmt: skip
         else:
             raise CurationError(f"--engine {engine!r} is unknown: choose local or ray")
     except ValueError as err:

@@ -123,7 +123,7 @@ def ranking_scores(
             torch.nn.SiLU(),
             torch.nn.Linear(config.hidden, 1),
         )
-    optimiser = torch.optim.Adam(scorer.parameters(), lr=config.lr)
+    adam = _Adam(list(scorer.parameters()), lr=config.lr)
     xt = torch.from_numpy(x)
     e_all = torch.from_numpy(early).view(config.steps, -1)
     l_all = torch.from_numpy(late).view(config.steps, -1)
@@ -131,6 +131,9 @@ def ranking_scores(
     torch.set_num_threads(
         1
     )  # a tiny MLP: threads only add overhead, and results stay thread-count independent
+    # Well-ranked pairs put softplus deep in its tail, whose gradients are subnormal floats, ~3x slower on
+    # a CPU. Flushing them to zero changes no weight (a subnormal step is ~1e-33 of a weight).
+    torch.set_flush_denormal(True)
     if held is not None:
         held_rows = torch.from_numpy(np.concatenate([held[1], held[0]]))
     previous = np.inf
@@ -139,9 +142,9 @@ def ranking_scores(
             g = scorer(xt[torch.cat([l_all[step], e_all[step]])]).squeeze(-1)
             g_late, g_early = g.chunk(2)
             loss = torch.nn.functional.softplus(config.margin - (g_late - g_early)).mean()
-            optimiser.zero_grad()
+            adam.zero_grad()
             loss.backward()
-            optimiser.step()
+            adam.step()
             if held is not None and (step + 1) % EARLY_STOP_EVERY == 0:
                 with torch.no_grad():
                     h_late, h_early = scorer(xt[held_rows]).squeeze(-1).chunk(2)
@@ -154,7 +157,42 @@ def ranking_scores(
             score = torch.cat(blocks).double().numpy()
     finally:
         torch.set_num_threads(threads)
+        torch.set_flush_denormal(False)  # the process default; numpy in this thread must see subnormals
     return score
+
+
+class _Adam:
+    """Adam (Kingma & Ba) with torch's defaults, the same floats as ``torch.optim.Adam`` on CPU.
+
+    It is the arithmetic of torch's single-tensor CPU path, step for step: ``torch.optim`` imports
+    ``torch._dynamo`` on first use, which costs 1-4 s of start-up (more without a bytecode cache) for a
+    five-tensor optimiser. ``tests/engine/test_phase.py`` checks it against ``torch.optim.Adam``.
+    """
+
+    def __init__(self, params: list, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        import torch
+
+        self.params, self.lr, self.betas, self.eps, self.steps = params, lr, betas, eps, 0
+        self.m = [torch.zeros_like(p) for p in params]
+        self.v = [torch.zeros_like(p) for p in params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    def step(self) -> None:
+        import torch
+
+        beta1, beta2 = self.betas
+        self.steps += 1
+        step_size = self.lr / (1 - beta1**self.steps)
+        correction2_sqrt = (1 - beta2**self.steps) ** 0.5
+        with torch.no_grad():
+            for p, m, v in zip(self.params, self.m, self.v, strict=True):
+                g = p.grad
+                m.lerp_(g, 1 - beta1)
+                v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+                p.addcdiv_(m, (v.sqrt() / correction2_sqrt).add_(self.eps), value=-step_size)
 
 
 def learned_phase(

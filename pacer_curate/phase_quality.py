@@ -218,7 +218,9 @@ def state_geometry(state: np.ndarray, episode: np.ndarray) -> dict:
     z = standardise(state)
     starts, lengths = episode_runs(episode)
     ends = starts + lengths
-    cum = np.vstack([np.zeros((1, z.shape[1])), np.cumsum(z, axis=0)])
+    cum = np.empty((len(z) + 1, z.shape[1]))
+    cum[0] = 0.0
+    np.cumsum(z, axis=0, out=cum[1:])  # the floats of np.vstack([0, cumsum]) without its second copy
     edge = np.maximum(1, np.round(0.02 * lengths).astype(np.int64))
     first = (cum[starts + edge] - cum[starts]) / edge[:, None]
     last = (cum[ends] - cum[ends - edge]) / edge[:, None]

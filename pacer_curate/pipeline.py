@@ -107,6 +107,7 @@ def _curate_group(
     progress: bool,
     timings: dict[str, float],
     loo_fn: StatsFn = loo_statistics,
+    jobs: int | None = None,
 ) -> dict:
     """Algorithm 1 for one task; frames sorted by (episode, frame)."""
     t0 = time.perf_counter()
@@ -136,7 +137,7 @@ def _curate_group(
 
     if uses_consensus(cfg):  # (not in the paper) state-conditioned anchor, temporal pooling: consensus.py
         lazy = cast(LooStats, _LazyStats(phase_stats))
-        con = curate_consensus(work, state, bin_index, episode, lazy, cfg, loo_fn)
+        con = curate_consensus(work, state, bin_index, episode, lazy, cfg, loo_fn, jobs)
         assert con.weight is not None  # curate_consensus always computes the trust
         loo_anchor, support, residual, z, weight = con.anchor, con.support, con.residual, con.z, con.weight
     else:
@@ -215,6 +216,7 @@ def curate(
     frame_index: np.ndarray | None = None,
     progress: bool = False,
     loo_statistics: StatsFn | None = None,
+    jobs: int | None = None,
 ) -> CurationResult:
     """Run PACER curation (Algorithm 1 without the final BC fit) on per-frame arrays.
 
@@ -226,6 +228,8 @@ def curate(
         progress: show progress bars.
         loo_statistics: the exact LOO statistics of Sec. 3.4 (default: :func:`trust.loo_statistics`);
             :func:`pacer_curate.ray_engine.curate_ray` passes a distributed one with the same result.
+        jobs: processes for the stages that split across cores (the aligned consensus of
+            ``align='nearest'``); None: every usable core, 1: this process alone. The result is the same.
 
     Returns:
         A :class:`CurationResult` with per-frame phase, bin, weight, target, residual, z and support, in the
@@ -283,6 +287,7 @@ def curate(
             progress,
             timings,
             loo_fn=loo_statistics or trust.loo_statistics,
+            jobs=jobs,
         )
         if whole:
             out = {key: np.asarray(res[key], dtype=kind) for key, kind in kinds.items()}

@@ -124,11 +124,14 @@ def curate_ray(*args: Any, address: str | None = None, blocks: int | None = None
     Returns:
         The :class:`pacer_curate.pipeline.CurationResult` of the local engine: the phase, ribbon and repair
         run on the driver in the local engine's code, the LOO statistics in Ray tasks (exact), so weights
-        and targets are the same floats.
+        and targets are the same floats. The aligned consensus stays in the driver process (``jobs=1``
+        unless given: forking a Ray driver, with its gRPC threads, is not safe).
     """
     from pacer_curate import pipeline
 
     connect(address)
+    if kwargs.get("jobs") is None:
+        kwargs["jobs"] = 1
 
     def stats_fn(a: np.ndarray, b: np.ndarray, e: np.ndarray, n: int) -> LooStats:
         return ray_loo_statistics(a, b, e, n, blocks=blocks)

@@ -125,6 +125,36 @@ def test_nearest_alignment_in_chunks_equals_one_block() -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def test_nearest_alignment_gives_the_same_floats_in_any_number_of_processes(monkeypatch) -> None:
+    from pacer_curate import consensus
+
+    monkeypatch.setattr(consensus, "_FORK_PAIRS", 0)  # fork even for this small set
+    d = make_demos(n_demos=9, dim=3, frames=(40, 60), seed=6)
+    one = _aligned(d, max_demos=4, jobs=1)
+    for jobs in (2, 3, None):
+        for a, b in zip(one, _aligned(d, max_demos=4, jobs=jobs), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_a_failing_alignment_process_is_reported_in_one_line(monkeypatch) -> None:
+    from pacer_curate import consensus
+
+    d = make_demos(n_demos=5, dim=3, frames=(30, 40), seed=6)
+    align = consensus._AlignContext.align_bin
+
+    def fails_on_the_last_bin(self, b: int) -> None:  # the last bins go to the forked worker
+        if b == 11:
+            raise MemoryError("out of memory")
+        align(self, b)
+
+    monkeypatch.setattr(consensus._AlignContext, "align_bin", fails_on_the_last_bin)
+    monkeypatch.setattr(consensus, "_FORK_PAIRS", 0)
+    with pytest.raises(RuntimeError, match=r"worker process failed \(MemoryError: out of memory\); rerun wi"):
+        _aligned(d, jobs=2)
+    with pytest.raises(ValueError, match="jobs must be at least 1"):
+        _aligned(d, jobs=0)
+
+
 def test_nearest_alignment_votes_with_a_seeded_subset_of_the_other_demos() -> None:
     d = make_demos(n_demos=9, dim=3, frames=(40, 60), seed=5)
     exact = _aligned(d, max_demos=8)  # every other demo votes

@@ -149,3 +149,40 @@ def test_phase_scores_frames_in_blocks_with_the_floats_of_one_batch(monkeypatch,
     for rows in (256, 1024):  # not divisors of 3000: a short last block, as at any N
         monkeypatch.setattr(phase, "SCORE_ROWS", rows)
         assert np.array_equal(phase.ranking_scores(state, episode, config, seed=3), one_batch)
+
+
+def _trained_scores(rng) -> tuple[np.ndarray, np.ndarray, object]:
+    from pacer_curate.config import PhaseConfig
+
+    state = rng.normal(size=(2000, 4)).cumsum(axis=0)  # a long drift: scores grow and saturate the loss
+    episode = np.repeat(np.arange(8), 250)
+    return state, episode, PhaseConfig(steps=150, pairs_per_step=256)
+
+
+def test_phase_adam_gives_the_floats_of_torch_optim_adam(monkeypatch, rng):
+    import torch
+
+    from pacer_curate import phase
+
+    state, episode, config = _trained_scores(rng)
+    ours = phase.ranking_scores(state, episode, config, seed=1)
+
+    class TorchAdam(torch.optim.Adam):
+        def __init__(self, params, lr):
+            super().__init__(params, lr=lr)
+
+    monkeypatch.setattr(phase, "_Adam", TorchAdam)
+    assert np.array_equal(phase.ranking_scores(state, episode, config, seed=1), ours)
+
+
+def test_flushing_subnormals_changes_no_phase_score_and_is_undone(monkeypatch, rng):
+    import torch
+
+    from pacer_curate import phase
+
+    state, episode, config = _trained_scores(rng)
+    flushed = phase.ranking_scores(state, episode, config, seed=2)
+    tiny = np.array([1e-310])
+    assert (tiny * 0.5)[0] > 0.0  # subnormal arithmetic is back for numpy in this thread
+    monkeypatch.setattr(torch, "set_flush_denormal", lambda on: True)
+    assert np.array_equal(phase.ranking_scores(state, episode, config, seed=2), flushed)
