@@ -80,6 +80,7 @@ FULL = [
     Case("e2e", 200, 180, 14, config="default"),
     Case("e2e", 1000, 1000, 14, config="default"),
     Case("e2e", 5000, 200, 14, config="default"),
+    Case("startup", 0, 0, 0),
 ]
 QUICK = [
     Case("arrays", 20, 40, 3, naive=True),
@@ -429,6 +430,39 @@ def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
     )
 
 
+STARTUP = {
+    "`pacer-curate --help`": [sys.executable, "-m", "pacer_curate.cli", "--help"],
+    "imports of a curation (torch, LeRobot's I/O, the engine)": [
+        sys.executable,
+        "-c",
+        "import benchmarks.scale as s; s._imports(False, lerobot=True); import pacer_curate.curation",
+    ],
+}
+"""What a fresh process pays before any work, timed without and with a bytecode cache."""
+
+
+def run_startup(quick: bool) -> dict:
+    """Wall time of each :data:`STARTUP` command in a fresh process, without a bytecode cache (as this
+    environment runs, ``PYTHONDONTWRITEBYTECODE=1``) and with one (a temporary ``PYTHONPYCACHEPREFIX``,
+    filled by one untimed run): the best of 3 each."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="pacer-pycache-") as tmp:
+        for name, cmd in STARTUP.items():
+            for cached in (False, True):
+                env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPYCACHEPREFIX": f"{tmp}/cache"}
+                env.pop("PYTHONDONTWRITEBYTECODE", None)
+                if not cached:  # an empty cache that stays empty: every module compiled from source
+                    env.update(PYTHONPYCACHEPREFIX=f"{tmp}/empty", PYTHONDONTWRITEBYTECODE="1")
+                runs = []
+                for k in range((1 if quick else 3) + cached):
+                    t0 = time.perf_counter()
+                    subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, check=True, timeout=600)
+                    if not (cached and k == 0):  # the first cached run writes the cache
+                        runs.append(time.perf_counter() - t0)
+                out.setdefault(name, {})["cached" if cached else "uncached"] = min(runs) if runs else None
+    return dict(startup=out, total=0.0, rss_mb=0.0, rss_imports_mb=0.0, timings={})
+
+
 def worker(case: Case, quick: bool, data_dir: Path | None) -> None:
     if case.kind == "build":
         write_dataset(data_dir / "in", make_arrays(case.demos, case.frames, case.dims))
@@ -457,6 +491,8 @@ def _spawn(case: Case, quick: bool, data_dir: Path | None, timeout: float) -> di
 
 
 def run_case(case: Case, quick: bool, timeout: float) -> dict:
+    if case.kind == "startup":
+        return run_startup(quick)
     if case.kind == "arrays":
         return _spawn(case, quick, None, timeout)
     with tempfile.TemporaryDirectory(prefix="pacer-bench-") as tmp:
@@ -582,6 +618,7 @@ def render(
     ]
     for name in configs:
         lines += memory_table(results, name)
+    lines += startup_table(results)
     lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", STATIC]
     return "\n".join(lines) + "\n"
 
@@ -621,8 +658,39 @@ def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, 
     return None
 
 
+def _startup(results: list[tuple[Case, dict]]) -> dict:
+    return next((r["startup"] for c, r in results if c.kind == "startup"), {})
+
+
+def startup_table(results: list[tuple[Case, dict]]) -> list[str]:
+    """Seconds a fresh process takes before any work, without and with a bytecode cache."""
+    measured = _startup(results)
+    if not measured:
+        return []
+    lines = ["", "## Start-up", ""]
+    lines += [
+        "`benchmarks.scale.run_startup`: the wall time of a fresh process (best of 3), with every module "
+        "compiled from source (an empty `PYTHONPYCACHEPREFIX` and `PYTHONDONTWRITEBYTECODE=1`, as this "
+        "environment runs) and with a warm bytecode cache (what an installed package usually has). The "
+        "imports are what the `imports` column above adds to a `pacer-curate IN OUT` run.",
+        "",
+        *_header("command", "no bytecode cache (s)", "bytecode cache (s)"),
+    ]
+    for name, t in measured.items():
+        lines.append(f"| {name} | {t['uncached']:.2f} | {t['cached']:.2f} |")
+    return lines
+
+
 def targets(results: list[tuple[Case, dict]]) -> list[str]:
     out = []
+    help_time = _startup(results).get("`pacer-curate --help`")
+    if help_time:
+        worst = max(help_time.values())
+        out.append(
+            f"- `pacer-curate --help` under 1 s: **{'met' if worst < 1 else 'not met'}** "
+            f"({help_time['uncached']:.2f} s without a bytecode cache, {help_time['cached']:.2f} s with one)."
+        )
+    imports = _startup(results).get("imports of a curation (torch, LeRobot's I/O, the engine)")
     r = _find(results, "arrays", 1000, 100, 14, "paper")
     if r and r.get("naive"):
         fast = _stage(r["timings"], "ribbon", "trust", "repair")
@@ -640,11 +708,12 @@ def targets(results: list[tuple[Case, dict]]) -> list[str]:
             if r:
                 met = r["total"] < limit
                 fresh = r["total"] + r.get("imports", 0.0)
+                cached = f", {r['total'] + imports['cached']:.1f} s with a bytecode cache" if imports else ""
                 out.append(
                     f"- {demos * frames:,} frames ({demos} demos x {frames} frames, 14-D, `{config}`) end to "
                     f"end under {limit} s: **{'met' if met else 'not met'}** for the `curate_dataset` call "
-                    f"({r['total']:.1f} s); a fresh process adds its one-off imports, {fresh:.1f} s in all "
-                    f"({'under' if fresh < limit else 'over'} {limit} s)."
+                    f"({r['total']:.1f} s); a fresh process adds its one-off imports: {fresh:.1f} s in all "
+                    f"without a bytecode cache{cached} (limit {limit} s)."
                 )
         big = [r for c, r in results if c.total >= 1_000_000 and c.kind == "e2e" and c.config == config]
         if big:
@@ -701,9 +770,17 @@ bin per demo:
 
 One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage tables above:
 
-* **imports** (before any data): torch (~500 MB resident once imported, needed by the learned phase and
-  by LeRobot's I/O modules), LeRobot, datasets, pandas, scikit-learn. This floor alone is more than half of
-  a 1.5 GB budget; it is not data.
+* **imports** (before any data): torch (~450 MB resident once imported, needed by the learned phase and
+  by LeRobot's I/O modules), LeRobot and datasets (~190 MB more), pandas, pyarrow. This floor alone is more
+  than half of a 1.5 GB budget; it is not data. Two ways below it, not taken: the write path on pyarrow
+  alone (LeRobot's stats aggregation, HF feature schema and row-group writer re-implemented byte for
+  byte: datasets and LeRobot's I/O modules add ~190 MB when imported after torch on this box) and a numpy
+  learned phase (no torch; it changes the phase's floats and with them every published number of the paper
+  preset).
+* **allocator** (not applied; `benchmarks.scale.run_e2e` on the 5000 x 200 `paper` case in one process
+  with the setting made first, 2026-12-16 on this box): a fixed glibc `M_MMAP_THRESHOLD` of 1 MB returns
+  freed arrays to the system (peak 1,941 -> 1,807 MB) but costs a page fault per large allocation (23.6 s
+  -> 31.9 s); `pyarrow.jemalloc_set_decay_ms(0)` gave 1,865 MB.
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
   and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
 * **phase** (`phase.estimate_phase_report`): the learned phase scores the frames in blocks of
@@ -725,6 +802,9 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
   anchors), and the aligned statistics go in chunks of at most 4M (query, candidate) pairs; the
   consensus holds a handful of (N, d) arrays (its anchors, the state and action deviations, the
   differences the gain G is fitted on, the residual vectors) while it fits G and pools the evidence.
+  With `--jobs` > 1 the aligned anchors live in shared anonymous memory that the forked workers fill;
+  a worker's own allocations are its chunk buffers and the polyline blocks of its bins (its `ru_maxrss`
+  in the tables also counts the parent's pages it reads, which are shared, not copied).
 * **writing** (`dataset_io.write_curated`): the arrow columns of the new features (float32) and
   per-episode stats from blocks of equal-length episodes (`_STATS_BLOCK`, 4M comparisons, instead of
   LeRobot's 5000-bin histogram per dimension and episode: the same floats, checked in

@@ -10,10 +10,11 @@ readers must not pay for.
 from __future__ import annotations
 
 from collections.abc import Collection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import pyarrow as pa
+if TYPE_CHECKING:  # numpy and pyarrow load in the converter: --help imports this module and needs neither
+    import numpy as np
+    import pyarrow as pa
 
 PHASE = "pacer.phase"
 """tau in [0, 1]: the learned task phase of each frame (Sec. 3.2)."""
@@ -75,6 +76,9 @@ def column_to_numpy(column: pa.ChunkedArray | pa.Array, name: str = "column") ->
 
     Raises ValueError (one line naming ``name``) for null rows or rows of different lengths.
     """
+    import numpy as np
+    import pyarrow as pa
+
     arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
     n = len(arr)
     kind = arr.type
