@@ -179,8 +179,8 @@ def curate_command(
         int | None,
         typer.Option(
             min=1,
-            help="Processes on this machine for the aligned consensus (default: every usable core; 1: "
-            "this process alone). The output is the same bytes whatever the number.",
+            help="Processes on this machine (Linux) for the aligned consensus (default: every usable "
+            "core; 1: this process alone). The output is the same bytes whatever the number.",
             rich_help_panel=PANELS["engine"],
         ),
     ] = None,

@@ -30,6 +30,8 @@ from __future__ import annotations
 import mmap
 import multiprocessing
 import os
+import signal
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,9 +50,12 @@ _FORK_PAIRS = 5_000_000
 
 def scale_of(values: np.ndarray) -> np.ndarray:
     """Per-column robust scale: 1.4826 MAD, falling back to the std, then to 1 (never 0)."""
-    columns = np.ascontiguousarray(values.T)  # each column contiguous: medians 1.4-4x faster, same floats
-    med = np.median(columns, axis=1)
-    mad = MAD_SCALE * np.median(np.abs(columns - med[:, None]), axis=1)
+    # each column contiguous (medians 1.4-4x faster), partitioned in place (a median and a MAD are order
+    # statistics: the order the first median leaves does not change the second); the same floats
+    columns = np.ascontiguousarray(values.T)
+    med = np.median(columns, axis=1, overwrite_input=True)
+    np.abs(np.subtract(columns, med[:, None], out=columns), out=columns)
+    mad = MAD_SCALE * np.median(columns, axis=1, overwrite_input=True)
     del columns
     std = values.std(axis=0)
     scale = np.where(mad > 1e-12, mad, std)
@@ -231,14 +236,14 @@ def aligned_statistics(
 
 
 def resolve_jobs(jobs: int | None) -> int:
-    """Worker processes for ``jobs``: None means every core this process may use (not in the paper)."""
+    """Worker processes for ``jobs``: None means every core this process may use; 1 off Linux."""
     if jobs is None:
         cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
         jobs = len(cores)
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1 (got {jobs}); pass --jobs 1 for this process alone")
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return 1  # no copy-on-write fork (Windows): this process alone
+    if not sys.platform.startswith("linux"):
+        return 1  # fork is missing (Windows) or unsafe once system frameworks are loaded (macOS)
     return int(jobs)
 
 
@@ -290,6 +295,9 @@ def _run_forked(ctx: _AlignContext, groups: list[list[int]]) -> None:
 
 
 def _align_child(ctx: _AlignContext, group: list[int], send) -> None:
+    # the parent handles Ctrl-C and SIGTERM and stops its workers: a worker just ends, without a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         with threadpool_limits(1, user_api="blas"):
             for b in group:
@@ -490,16 +498,26 @@ def window_mean(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndar
     return out
 
 
-def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
+def window_median(
+    values: np.ndarray, episode: np.ndarray, window: int, valid: np.ndarray | None = None
+) -> np.ndarray:
     """Running median of (N,) or (N, d) ``values`` over a centred window, truncated at demo ends.
 
     Frames must be sorted by (episode, frame); coordinate-wise for 2-D input; an even window is widened
     by one frame (centred). NaN values are missing: the median is over the finite values of the window
     (NaN where there are none). Frames whose whole window lies inside the demo and is finite take the
     middle order statistic from SciPy's 1-D rank filter, one pass per column; the rest (the first and last
-    ``window // 2`` frames of a demo, windows with a NaN) sort their window, padded with NaN outside the
-    demo. Both give the same floats (an order statistic is a value of the window).
+    ``window // 2`` frames of a demo, windows with a NaN) sort their window, gathered in chunks with NaN
+    outside the demo. Both give the same floats (an order statistic is a value of the window).
+
+    ``valid`` (N,) marks the frames that count: the others are missing like NaN values (the result of
+    ``np.where(valid[:, None], values, nan)`` without that copy of the values).
     """
+    if valid is not None and not valid.all():
+        if window <= 1:
+            return np.where(valid.reshape((-1,) + (1,) * (values.ndim - 1)), values, np.nan)
+    else:
+        valid = None
     if window <= 1:
         return values.copy()
     from scipy.ndimage import median_filter
@@ -512,7 +530,10 @@ def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.nd
     starts, lengths = episode_runs(episode)
     at = np.arange(n) - np.repeat(starts, lengths)  # frame position within its demo
     full = (at >= h) & (at < np.repeat(lengths, lengths) - h)
-    missing = np.r_[0, np.cumsum(~np.isfinite(flat).all(axis=1))]
+    usable = np.isfinite(flat).all(axis=1)
+    if valid is not None:
+        usable &= valid
+    missing = np.r_[0, np.cumsum(~usable)]
     idx = np.flatnonzero(full)
     fast = idx[missing[idx + h + 1] == missing[idx - h]]
     out = np.empty((n, d))
@@ -525,16 +546,20 @@ def window_median(values: np.ndarray, episode: np.ndarray, window: int) -> np.nd
     sorted_here[fast] = False
     slow = np.flatnonzero(sorted_here)
     if slow.size:
-        run = np.repeat(np.arange(len(starts)), lengths)
-        pos = np.arange(n) + h * (2 * run + 1)  # row of each frame in the NaN-padded demos
-        padded = np.full((n + 2 * h * len(starts), d), np.nan, dtype=dtype)
-        padded[pos] = flat
-        windows = np.lib.stride_tricks.sliding_window_view(padded, width, axis=0)  # (rows, d, width)
+        first = np.repeat(starts, lengths)  # each frame's demo bounds: outside them a window is NaN
+        stop = first + np.repeat(lengths, lengths)
+        offsets = np.arange(-h, h + 1)
         step = max(1, _WINDOW_ELEMENTS // (width * d))
         cols = np.arange(d)[None, :]
         for c0 in range(0, slow.size, step):  # chunks of frames, not single frames
             rows = slow[c0 : c0 + step]
-            block = windows[pos[rows] - h]  # (chunk, d, width), each window contiguous
+            at_rows = rows[:, None] + offsets[None, :]  # (chunk, width) frames of each window
+            outside = (at_rows < first[rows, None]) | (at_rows >= stop[rows, None])
+            if valid is not None:
+                outside |= ~valid[np.clip(at_rows, 0, n - 1)]
+            block = np.empty((len(rows), d, width), dtype=dtype)  # each window contiguous
+            np.copyto(block, flat[np.clip(at_rows, 0, n - 1)].transpose(0, 2, 1))
+            np.copyto(block, np.nan, where=outside[:, None, :])
             m = np.isfinite(block).sum(axis=2)
             block.sort(axis=2)  # NaN last
             lo, hi = np.maximum(m - 1, 0) // 2, m // 2
@@ -707,7 +732,7 @@ def state_consensus(
         del base, paced
     del alpha_a
     if detrend_window > 1:  # keep the demo's own slow departure in the anchor: a - error stays the target
-        trend = window_median(np.where(usable[:, None], error, np.nan), episode, detrend_window)
+        trend = window_median(error, episode, detrend_window, valid=usable)
         np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
         del trend
         a_hat = _keep_label(np.subtract(action, error), supported, action)

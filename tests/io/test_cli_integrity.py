@@ -35,6 +35,24 @@ from pacer_curate.cli import main
 main(args)
 """
 
+SLOW_WORKERS = """
+import os, sys, time
+from pathlib import Path
+import pacer_curate.consensus as consensus
+marker, args = Path(sys.argv[1]), sys.argv[2:] + ["--jobs", "2"]  # 2 workers even on a 1-core machine
+consensus._FORK_PAIRS = 0  # fork workers even for this small set
+parent, original = os.getpid(), consensus._AlignContext.align_bin
+def slow(self, b):
+    if os.getpid() != parent:  # in a worker: say so, then take long
+        (marker.parent / f"worker-{os.getpid()}").touch()
+        marker.write_text("forked")
+        time.sleep(300)
+    original(self, b)
+consensus._AlignContext.align_bin = slow
+from pacer_curate.cli import main
+main(args)
+"""
+
 
 def cli(*args, timeout: int = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
@@ -72,8 +90,8 @@ def test_bad_input_exits_1_with_one_error_line(bases, tmp_path, base, mutate, ex
     assert list(out.parent.iterdir()) == []
 
 
-def start_slow_run(src: Path, out: Path, marker: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-c", SLOW_WRITE, str(marker), str(src), str(out), *FAST]
+def start_slow_run(src: Path, out: Path, marker: Path, script: str = SLOW_WRITE) -> subprocess.Popen:
+    cmd = [sys.executable, "-c", script, str(marker), str(src), str(out), *FAST]
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while not marker.exists():
@@ -108,3 +126,20 @@ def test_sigterm_mid_write_cleans_up_and_exits_130(bases, tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert list(out.parent.iterdir()) == []
+
+
+def test_sigterm_while_workers_align_stops_them_and_cleans_up(bases, tmp_path):
+    out = tmp_path / "outdir" / "out"
+    out.parent.mkdir()
+    (tmp_path / "marks").mkdir()
+    proc = start_slow_run(bases["v30"], out, tmp_path / "marks" / "marker", SLOW_WORKERS)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err  # neither from the run nor from its workers
+    assert list(out.parent.iterdir()) == []
+    workers = [int(p.name.split("-")[1]) for p in (tmp_path / "marks").glob("worker-*")]
+    assert workers
+    for pid in workers:  # stopped and reaped, not left running
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
