@@ -244,6 +244,8 @@ def resolve_jobs(jobs: int | None) -> int:
         raise ValueError(f"jobs must be at least 1 (got {jobs}); pass --jobs 1 for this process alone")
     if not sys.platform.startswith("linux"):
         return 1  # fork is missing (Windows) or unsafe once system frameworks are loaded (macOS)
+    if multiprocessing.current_process().daemon:
+        return 1  # e.g. a multiprocessing.Pool worker, which may not start processes of its own
     return int(jobs)
 
 

@@ -136,6 +136,17 @@ def test_nearest_alignment_gives_the_same_floats_in_any_number_of_processes(monk
             np.testing.assert_array_equal(a, b)
 
 
+def test_alignment_stays_in_a_daemonic_process_such_as_a_pool_worker(monkeypatch) -> None:
+    import multiprocessing
+    from types import SimpleNamespace
+
+    from pacer_curate.consensus import resolve_jobs
+
+    assert resolve_jobs(3) == 3
+    monkeypatch.setattr(multiprocessing, "current_process", lambda: SimpleNamespace(daemon=True))
+    assert resolve_jobs(3) == 1
+
+
 def test_a_failing_alignment_process_is_reported_in_one_line(monkeypatch) -> None:
     from pacer_curate import consensus
 
