@@ -748,7 +748,9 @@ bin per demo:
 ## Where the time goes, and more than one core
 
 * **The learned phase** is a fixed cost of 400 Adam steps on 4096 frames (2 x `pairs_per_step`) plus one
-  scoring pass. Two changes made it 3-5x cheaper with the same floats: the loss saturates on well-ranked
+  scoring pass. Two changes made it 1.5-3.6x cheaper with the same floats (the `phase` column: 5.7-5.9 s at
+  36k frames and 8.4-9.6 s at 1M frames in this page's version of commit 3a4cba2; 1.6 s and 4.5-6.3 s
+  now): the loss saturates on well-ranked
   pairs and its gradients become subnormal floats, which the CPU handles slowly, so `phase.ranking_scores`
   flushes subnormals to zero while it trains (and restores the default after); and it steps a hand-written
   Adam (`phase._Adam`, the arithmetic of `torch.optim.Adam`'s CPU path), because `torch.optim` imports
