@@ -538,9 +538,11 @@ def render(
     machine: str,
     quick: bool,
     load: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    when: str | None = None,
 ) -> str:
-    """The markdown of docs/performance.md from the measured cases (static sections included)."""
-    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    """The markdown of docs/performance.md from the measured cases (static sections included); ``when``:
+    the time of the measurement (default now)."""
+    when = when or datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     loaded = " The box is shared, so times are upper bounds."
     if load:
         before, after = (", ".join(f"{x:.2f}" for x in avg) for avg in load)
@@ -884,7 +886,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.render_only:
         raw = json.loads(args.render_only.read_text())
         results = [(Case(**c), r) for c, r in raw["results"]]
-        text = render(results, raw["command"], raw["machine"], raw["quick"], raw["load"])
+        text = render(results, raw["command"], raw["machine"], raw["quick"], raw["load"], raw.get("when"))
         _write(text, args.out or DOC)
         return
     cases = QUICK if args.quick else FULL
@@ -923,11 +925,12 @@ def main(argv: list[str] | None = None) -> None:
         command = "python -m benchmarks.scale " + " ".join(sys.argv[1:])
     load = (load_before, os.getloadavg())
     machine = describe_machine()
-    text = render(results, command, machine, args.quick, load)
+    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    text = render(results, command, machine, args.quick, load, when)
     out = args.out or (None if args.quick else DOC)
     raw_path = args.raw or (RAW if out == DOC else None)
     if raw_path:
-        raw = dict(command=command, machine=machine, quick=args.quick, load=load)
+        raw = dict(command=command, machine=machine, quick=args.quick, load=load, when=when)
         raw_path.parent.mkdir(parents=True, exist_ok=True)
         raw_path.write_text(json.dumps({**raw, "results": [(asdict(c), r) for c, r in results]}, indent=1))
     if out is None:
