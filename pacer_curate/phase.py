@@ -127,17 +127,16 @@ def ranking_scores(
     xt = torch.from_numpy(x)
     e_all = torch.from_numpy(early).view(config.steps, -1)
     l_all = torch.from_numpy(late).view(config.steps, -1)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(
-        1
-    )  # a tiny MLP: threads only add overhead, and results stay thread-count independent
-    # Well-ranked pairs put softplus deep in its tail, whose gradients are subnormal floats, ~3x slower on
-    # a CPU. Flushing them to zero changes no weight (a subnormal step is ~1e-33 of a weight).
-    torch.set_flush_denormal(True)
     if held is not None:
         held_rows = torch.from_numpy(np.concatenate([held[1], held[0]]))
     previous = np.inf
+    threads = torch.get_num_threads()
     try:
+        # a tiny MLP: threads only add overhead, and results stay thread-count independent
+        torch.set_num_threads(1)
+        # Well-ranked pairs put softplus deep in its tail, whose gradients are subnormal floats, ~3x slower
+        # on a CPU. Flushing them to zero changes no weight (a subnormal step is ~1e-33 of a weight).
+        torch.set_flush_denormal(True)
         for step in tqdm(range(config.steps), desc="phase (ranking loss)", disable=not progress, leave=False):
             g = scorer(xt[torch.cat([l_all[step], e_all[step]])]).squeeze(-1)
             g_late, g_early = g.chunk(2)
@@ -166,7 +165,7 @@ class _Adam:
 
     It is the arithmetic of torch's single-tensor CPU path, step for step: ``torch.optim`` imports
     ``torch._dynamo`` on first use, which costs 1-4 s of start-up (more without a bytecode cache) for a
-    five-tensor optimiser. ``tests/engine/test_phase.py`` checks it against ``torch.optim.Adam``.
+    five-tensor optimiser. ``tests/engine/test_performance.py`` checks it against ``torch.optim.Adam``.
     """
 
     def __init__(self, params: list, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
