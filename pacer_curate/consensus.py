@@ -211,8 +211,8 @@ def aligned_statistics(
     count = np.bincount(bin_index, minlength=bins)
     tasks = np.flatnonzero(count)
     bounds = np.r_[0, np.cumsum(count)]
-    b = np.arange(bins)
-    cost = (count * (bounds[np.minimum(b + window, bins - 1) + 1] - bounds[np.maximum(b - window, 0)]))[tasks]
+    lo, hi = _window_rows(bounds, tasks, window)
+    cost = count[tasks] * (hi - lo)  # queries x candidate frames of each bin (before subsampling voters)
     jobs = min(resolve_jobs(jobs), len(tasks))
     # worker processes write their bins' rows into memory shared with this one
     shared = jobs > 1 and cost.sum() >= _FORK_PAIRS
@@ -220,43 +220,44 @@ def aligned_statistics(
     alpha_s = _output(state.shape, np.float64, np.nan, shared)
     support = _output((n,), np.int64, 0, shared)
     ctx = _AlignContext(
-        state, action, state / scale_of(state), episode, bin_index, bins, count, window, leave_one_out,
-        max_demos, seed, block, alpha_a, alpha_s, support,
+        state, action, state / scale_of(state), episode, np.argsort(bin_index, kind="stable"), bounds,
+        window, leave_one_out, max_demos, seed, block, alpha_a, alpha_s, support,
     )  # fmt: skip
     if not shared:
         for task in tasks:
             ctx.align_bin(int(task))
         return alpha_a, alpha_s, support
-    # the bins are independent and each one's floats depend on it alone: any split gives the same rows;
-    # split them by their queries x candidates (before subsampling the voters)
+    # the bins are independent and each one's floats depend on it alone: any split gives the same rows
     share = np.minimum((np.cumsum(cost) - cost / 2) / cost.sum() * jobs, jobs - 1).astype(np.int64)
     groups = [[int(t) for t in tasks[share == j]] for j in range(jobs)]
     _run_forked(ctx, [g for g in groups if g])
     return alpha_a, alpha_s, support
 
 
+def _window_rows(bounds: np.ndarray, b: np.ndarray | int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows [lo, hi) of the bin-sorted frames in bins b - window .. b + window (clipped to the bins)."""
+    bins = len(bounds) - 1
+    return bounds[np.maximum(b - window, 0)], bounds[np.minimum(b + window, bins - 1) + 1]
+
+
 def resolve_jobs(jobs: int | None) -> int:
     """Worker processes for ``jobs``: None means every core this process may use; 1 off Linux."""
-    if jobs is None:
-        cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
-        jobs = len(cores)
-    if jobs < 1:
+    if jobs is not None and jobs < 1:
         raise ValueError(f"jobs must be at least 1 (got {jobs}); pass --jobs 1 for this process alone")
     if not sys.platform.startswith("linux"):
         return 1  # fork is missing (Windows) or unsafe once system frameworks are loaded (macOS)
     if multiprocessing.current_process().daemon:
         return 1  # e.g. a multiprocessing.Pool worker, which may not start processes of its own
-    return int(jobs)
+    return len(os.sched_getaffinity(0)) if jobs is None else int(jobs)
 
 
 def _output(shape: tuple[int, ...], dtype: type, fill: float, shared: bool) -> np.ndarray:
     """An array filled with ``fill``; with ``shared``, in anonymous memory that forked children write."""
     if not shared:
         return np.full(shape, fill, dtype=dtype)
-    size = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    out: np.ndarray = np.frombuffer(
-        mmap.mmap(-1, max(size, 1)), dtype=dtype, count=int(np.prod(shape))
-    ).reshape(shape)
+    count = int(np.prod(shape))
+    memory = mmap.mmap(-1, max(count * np.dtype(dtype).itemsize, 1))
+    out: np.ndarray = np.frombuffer(memory, dtype=dtype, count=count).reshape(shape)
     out.fill(fill)
     return out
 
@@ -318,9 +319,8 @@ class _AlignContext:
     action: np.ndarray
     scaled: np.ndarray
     episode: np.ndarray
-    bin_index: np.ndarray
-    bins: int
-    count: np.ndarray
+    order: np.ndarray  # frames sorted by bin (stable)
+    bounds: np.ndarray  # bin b holds order[bounds[b] : bounds[b + 1]]
     window: int
     leave_one_out: bool
     max_demos: int
@@ -331,16 +331,14 @@ class _AlignContext:
     support: np.ndarray
 
     def __post_init__(self) -> None:
-        self.order = np.argsort(self.bin_index, kind="stable")
-        self.bounds = np.r_[0, np.cumsum(self.count)]
         self.buffers: dict[str, np.ndarray] = {}
 
     def align_bin(self, b: int) -> None:
         """The statistics of the frames of bin ``b`` (written into the output rows of those frames)."""
         episode, scaled = self.episode, self.scaled
         queries = self.order[self.bounds[b] : self.bounds[b + 1]]
-        lo, hi = max(b - self.window, 0), min(b + self.window, self.bins - 1)
-        cand = self.order[self.bounds[lo] : self.bounds[hi + 1]]
+        start, stop = _window_rows(self.bounds, b, self.window)
+        cand = self.order[start:stop]
         demos = np.unique(episode[cand])
         if demos.size < 2:
             return
@@ -515,13 +513,12 @@ def window_median(
     ``valid`` (N,) marks the frames that count: the others are missing like NaN values (the result of
     ``np.where(valid[:, None], values, nan)`` without that copy of the values).
     """
-    if valid is not None and not valid.all():
-        if window <= 1:
-            return np.where(valid.reshape((-1,) + (1,) * (values.ndim - 1)), values, np.nan)
-    else:
+    if valid is not None and valid.all():
         valid = None
     if window <= 1:
-        return values.copy()
+        if valid is None:
+            return values.copy()
+        return np.where(valid.reshape((-1,) + (1,) * (values.ndim - 1)), values, np.nan)
     from scipy.ndimage import median_filter
 
     flat = values.reshape(len(values), -1)
