@@ -306,9 +306,9 @@ def _align_child(ctx: _AlignContext, group: list[int], send) -> None:
             for b in group:
                 ctx.align_bin(b)
         send.send("")
-    except BaseException as err:  # the parent reports it in one line
+    except BaseException as err:  # the parent reports it in one line; a traceback here would be a second
         send.send(f"{type(err).__name__}: {err}")
-        raise
+        sys.exit(1)
 
 
 @dataclass

@@ -147,7 +147,7 @@ def test_alignment_stays_in_a_daemonic_process_such_as_a_pool_worker(monkeypatch
     assert resolve_jobs(3) == 1
 
 
-def test_a_failing_alignment_process_is_reported_in_one_line(monkeypatch) -> None:
+def test_a_failing_alignment_process_is_reported_in_one_line(monkeypatch, capfd) -> None:
     from pacer_curate import consensus
 
     d = make_demos(n_demos=5, dim=3, frames=(30, 40), seed=6)
@@ -162,6 +162,7 @@ def test_a_failing_alignment_process_is_reported_in_one_line(monkeypatch) -> Non
     monkeypatch.setattr(consensus, "_FORK_PAIRS", 0)
     with pytest.raises(RuntimeError, match=r"worker process failed \(MemoryError: out of memory\); rerun wi"):
         _aligned(d, jobs=2)
+    assert "Traceback" not in capfd.readouterr().err  # the worker leaves the report to the parent
     with pytest.raises(ValueError, match="jobs must be at least 1"):
         _aligned(d, jobs=0)
 
