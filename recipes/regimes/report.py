@@ -20,6 +20,12 @@ def ratios(cell: CellResult, budget: int, metric: str = "rmse") -> dict[str, flo
     return {row: float(values[i].mean() / bc) for i, row in enumerate(cell.rows)}
 
 
+def seed_wins(cell: CellResult, budget: int, row: str, metric: str = "rmse") -> int:
+    """Seeds on which ``row`` beats BC (paired: the same dataset, initial weights and rollout starts)."""
+    values = getattr(cell, metric)[budget]
+    return int((values[cell.rows.index(row)] < values[cell.rows.index("BC")]).sum())
+
+
 def geomean(x: list[float]) -> float:
     return float(math.exp(np.mean(np.log(x)))) if x else float("nan")
 
@@ -119,6 +125,34 @@ def summary_lines(cells: list[CellResult], budgets: tuple[int, ...], label: str)
                 f"{s.get('le_paper', 0)}/{s['cells']}",
             ]
         lines.append(f"| {row} | " + " | ".join(cols) + " |")
+    return lines
+
+
+AGREEMENT_ROWS = (DEFAULT_ROW, PAPER_ROW, "Oracle (clean command)")
+"""Rows of the seed-agreement table: the default, the paper and the best a curation could do."""
+
+
+def agreement_lines(cells: list[CellResult], budgets: tuple[int, ...]) -> list[str]:
+    """Per cell and budget, on how many seeds each row of :data:`AGREEMENT_ROWS` beats BC.
+
+    A cell whose oracle does not beat BC on every seed cannot show a curation's gain with this many seeds:
+    its ratio to BC is decided by the seed-to-seed spread of the closed loop.
+    """
+    rows = [r for r in AGREEMENT_ROWS if r in cells[0].rows]
+    n = len(cells[0].seeds)
+    lines = []
+    for b in budgets:
+        clear = sum(seed_wins(c, b, rows[-1]) == n for c in cells)
+        lines.append(
+            f"- {b} steps: the {rows[-1]} row beats BC on all {n} seeds in {clear}/{len(cells)} cells; "
+            + "; ".join(f"{r}: {sum(seed_wins(c, b, r) == n for c in cells)}/{len(cells)}" for r in rows[:-1])
+            + "."
+        )
+    head = " | ".join(f"{r}, {b}" for b in budgets for r in rows)
+    lines += ["", f"| cell | {head} |", "|---|" + "---|" * (len(rows) * len(budgets))]
+    for c in cells:
+        cols = [f"{seed_wins(c, b, r)}/{n}" for b in budgets for r in rows]
+        lines.append(f"| {c.regime.name} | " + " | ".join(cols) + " |")
     return lines
 
 

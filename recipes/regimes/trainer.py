@@ -130,7 +130,13 @@ def train(
     w3, b3 = _init(k, hidden, da, seeds, 3)
     params = [w1, b1, w2, b2, w3, b3]
     moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p in params]
-    gen = torch.Generator().manual_seed(int(np.random.default_rng(seeds).integers(2**31)))
+    # one minibatch stream per seed, drawn from that seed alone: a model's training does not depend on
+    # which other rows or seeds share the run
+    distinct = np.unique(seeds)
+    gens = [
+        torch.Generator().manual_seed(int(np.random.default_rng([int(s), 4]).integers(2**31)))
+        for s in distinct
+    ]
     rows = torch.arange(k)[:, None]
     out: dict[int, Policies] = {}
     if 0 in budgets:
@@ -141,7 +147,7 @@ def train(
             xb, yb, wb = xs, ys, full_w  # padding rows get weight 0; the mean is over each model's frames
         else:
             # models with the same seed share their minibatch draws (common random numbers)
-            u = torch.rand(int(groups.max()) + 1, batch, generator=gen)[groups]
+            u = torch.stack([torch.rand(batch, generator=g) for g in gens])[groups]
             idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
         h = torch.relu(torch.baddbmm(b1, xb, w1))

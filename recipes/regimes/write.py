@@ -12,6 +12,7 @@ from recipes.machine import describe_machine
 from .grid import BUDGETS, TUNE_CELLS, TUNE_SEEDS, WORKSPACE_MARGIN, CellResult, Row
 from .report import (
     DEFAULT_ROW,
+    agreement_lines,
     heat_map,
     quality_lines,
     ratio_table,
@@ -164,6 +165,16 @@ def write_report(
             lines += [f"## RMSE / BC, {b} steps", "", *ratio_table(main + sanity, b), ""]
         for b in budgets:
             lines += [f"## MaxDev / BC, {b} steps", "", *ratio_table(main + sanity, b, "max_dev"), ""]
+        lines += [
+            "## Seed agreement",
+            "",
+            "On how many seeds a row's rollout RMSE is below BC's (paired seeds: the same dataset, initial "
+            "weights, minibatches and rollout starts). Where even the clean-command oracle does not beat BC "
+            "on every seed, the cell's ratio is within the seed-to-seed spread of the closed loop.",
+            "",
+            *agreement_lines(main, budgets),
+            "",
+        ]
         lines += [
             "## Labels and trust (mean over cells and seeds)",
             "AUROC of 1 - w against the planted slip frames; precision / recall of w < 0.5; `clean w<0.5`: "

@@ -96,7 +96,38 @@ def test_batched_training_equals_separate_torch_models() -> None:
         np.testing.assert_allclose(net[0].bias.detach().numpy(), batched.params[1][k, 0], atol=1e-5)
 
 
+def test_a_models_training_does_not_depend_on_the_other_rows_and_seeds_of_the_run() -> None:
+    rng = np.random.default_rng(1)
+
+    def job(seed: int) -> Job:
+        return Job(
+            rng.normal(size=(30, 3)), rng.normal(size=(30, 2)), np.ones(30), rng.normal(size=(30, 2)), seed
+        )
+
+    alone, other_row, other_seed = job(7), job(7), job(8)
+    solo = train([alone], (5,), batch=16)[5]
+    shared = train([other_seed, other_row, alone], (5,), batch=16)[5]
+    for p_solo, p_shared in zip(solo.params, shared.params, strict=True):
+        np.testing.assert_array_equal(p_solo[0], p_shared[2])
+
+
 @pytest.mark.slow
+def test_seed_agreement_counts_the_paired_seeds_on_which_a_row_beats_bc() -> None:
+    from recipes.regimes.grid import CellResult
+    from recipes.regimes.report import agreement_lines, seed_wins
+
+    rows = ("BC", "PACER (recovery)", "PACER (paper)", "Oracle (clean command)")
+    rmse = np.array([[1.0, 1.0, 1.0], [0.5, 1.5, 0.9], [2.0, 2.0, 0.5], [0.1, 0.1, 0.1]])
+    cell = CellResult(Regime("base"), (0, 1, 2), rows, rmse={250: rmse})
+    assert [seed_wins(cell, 250, r) for r in rows] == [0, 2, 1, 3]  # a tie with BC is not a win
+    lines = agreement_lines([cell], (250,))
+    assert lines[0] == (
+        "- 250 steps: the Oracle (clean command) row beats BC on all 3 seeds in 1/1 cells; "
+        "PACER (recovery): 0/1; PACER (paper): 0/1."
+    )
+    assert lines[-1] == "| base | 2/3 | 1/3 | 3/3 |"
+
+
 def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
     out, raw = tmp_path / "regimes.md", tmp_path / "regimes.json"
     cmd = [
@@ -124,6 +155,7 @@ def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
         "Command:",
         "AUROC",
         "Held out",
+        "Seed agreement",
     ):
         assert needle in text
     assert out.with_suffix(".png").stat().st_size > 1000
