@@ -185,7 +185,11 @@ def curate_command(
         ),
     ] = None,
     overwrite: Annotated[
-        bool, _io("Replace an existing OUT_REPO once the new one is complete.", "--overwrite")
+        bool,
+        _io(
+            "Replace an existing OUT_REPO (a dataset or an empty folder) once the new one is done.",
+            "--overwrite",
+        ),
     ] = False,
     push_to_hub: Annotated[
         str | None,

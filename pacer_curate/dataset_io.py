@@ -41,6 +41,7 @@ DEFAULT_CHUNK_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+INFO_PATH = "meta/info.json"
 
 
 class DatasetError(ValueError):
@@ -1097,7 +1098,8 @@ def check_output_location(src: Path, out: Path, *, overwrite: bool) -> int:
     """Refuse every OUT that cannot be written, before any computation; remove a killed run's leftovers.
 
     Refused (one-line DatasetError): OUT == IN, OUT inside IN, IN inside OUT, an existing OUT without
-    ``overwrite``, an existing OUT that is not a directory, a dangling symlink (OUT or a parent), a parent
+    ``overwrite``, an existing OUT that is not a directory, or a non-empty one that is not a LeRobot dataset
+    (``overwrite`` never deletes an unrelated folder), a dangling symlink (OUT or a parent), a parent
     that is not a directory or not writable, a name too long for the temporary folder. Missing parents are
     fine (they are created). Returns the number of stale temporary/backup folders removed beside OUT.
     """
@@ -1121,6 +1123,11 @@ def check_output_location(src: Path, out: Path, *, overwrite: bool) -> int:
         )
     if out.exists() and not out.is_dir():
         raise DatasetError(f"output {out} exists and is not a directory; remove it or choose another OUT")
+    if out.exists() and not (out / INFO_PATH).is_file() and any(out.iterdir()):
+        raise DatasetError(
+            f"output {out} is a folder with files but not a LeRobot dataset (no {INFO_PATH}); --overwrite "
+            "replaces only a dataset or an empty folder: remove it yourself or choose another OUT"
+        )
     target = _write_target(out)
     parent = target.parent
     while not parent.exists():

@@ -139,7 +139,8 @@ def test_unsafe_outputs_are_refused_and_overwrite_replaces(base_in, base_out, tm
     assert run_cli([base_in, base_in / "sub", *FAST]) == 1
     assert not (base_in / "sub").exists()
     out = tmp_path / "out"
-    out.mkdir()
+    (out / "meta").mkdir(parents=True)
+    (out / "meta" / "info.json").write_text("{}")  # an earlier output
     (out / "stale.txt").write_text("x")
     assert run_cli([base_in, out, *FAST]) == 1
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]

@@ -68,7 +68,23 @@ def test_existing_output_needs_overwrite(tmp_path):
     out.mkdir()
     with pytest.raises(io.DatasetError, match="--overwrite"):
         io.check_output_location(src, out, overwrite=False)
-    io.check_output_location(src, out, overwrite=True)
+    io.check_output_location(src, out, overwrite=True)  # an empty folder
+    (out / "meta").mkdir()
+    (out / "meta" / "info.json").write_text("{}")
+    io.check_output_location(src, out, overwrite=True)  # an earlier dataset
+
+
+def test_overwrite_refuses_a_folder_that_is_not_a_dataset_and_leaves_it_alone(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "home"
+    src.mkdir()
+    (out / "projects").mkdir(parents=True)
+    (out / "notes.txt").write_text("keep")
+    with pytest.raises(
+        io.DatasetError, match=r"not a LeRobot dataset \(no meta/info.json\); --overwrite"
+    ) as err:
+        io.check_output_location(src, out, overwrite=True)
+    assert "\n" not in str(err.value)
+    assert (out / "notes.txt").read_text() == "keep" and (out / "projects").is_dir()
 
 
 def test_v21_layout_is_mapped_to_v30_episodes_and_video_files(tmp_path):

@@ -195,8 +195,8 @@ def test_overlapping_input_and_output_are_refused_through_symlinks(bases, tmp_pa
 
 def test_overwrite_onto_a_symlink_replaces_the_target_and_leaves_no_backup(bases, tmp_path):
     target = tmp_path / "real"
-    target.mkdir()
-    (target / "old.txt").write_text("old")
+    (target / "meta").mkdir(parents=True)
+    (target / "meta" / "info.json").write_text("{}")  # an earlier output: a dataset
     link = tmp_path / "link"
     link.symlink_to(target)
     with pytest.raises(io.DatasetError, match="already exists"):
