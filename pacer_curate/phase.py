@@ -130,7 +130,7 @@ def ranking_scores(
     if held is not None:
         held_rows = torch.from_numpy(np.concatenate([held[1], held[0]]))
     previous = np.inf
-    threads = torch.get_num_threads()
+    threads, flushing = torch.get_num_threads(), _flushes_subnormals(torch)
     try:
         # a tiny MLP: threads only add overhead, and results stay thread-count independent
         torch.set_num_threads(1)
@@ -156,8 +156,13 @@ def ranking_scores(
             score = torch.cat(blocks).double().numpy()
     finally:
         torch.set_num_threads(threads)
-        torch.set_flush_denormal(False)  # the process default; numpy in this thread must see subnormals
+        torch.set_flush_denormal(flushing)  # as the caller had it (numpy in this thread shares the mode)
     return score
+
+
+def _flushes_subnormals(torch) -> bool:
+    """Whether this thread flushes subnormal floats to zero (torch can set the mode but not read it)."""
+    return float(torch.tensor([1e-40], dtype=torch.float32).mul(1.0)) == 0.0
 
 
 class _Adam:

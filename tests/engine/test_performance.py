@@ -184,5 +184,12 @@ def test_flushing_subnormals_changes_no_phase_score_and_is_undone(monkeypatch, r
     flushed = phase.ranking_scores(state, episode, config, seed=2)
     tiny = np.array([1e-310])
     assert (tiny * 0.5)[0] > 0.0  # subnormal arithmetic is back for numpy in this thread
+    torch.set_flush_denormal(True)  # a caller that flushes keeps flushing
+    try:
+        phase.ranking_scores(state, episode, config, seed=2)
+        assert (tiny * 0.5)[0] == 0.0
+    finally:
+        torch.set_flush_denormal(False)
+    assert (tiny * 0.5)[0] > 0.0
     monkeypatch.setattr(torch, "set_flush_denormal", lambda on: True)
     assert np.array_equal(phase.ranking_scores(state, episode, config, seed=2), flushed)
