@@ -754,7 +754,7 @@ bin per demo:
   36k frames and 8.4-9.6 s at 1M frames in this page's version of commit 3a4cba2; 1.6 s and 4.5-6.3 s
   now): the loss saturates on well-ranked
   pairs and its gradients become subnormal floats, which the CPU handles slowly, so `phase.ranking_scores`
-  flushes subnormals to zero while it trains (and restores the default after); and it steps a hand-written
+  flushes subnormals to zero while it trains (and restores the caller's mode after); it steps a hand-written
   Adam (`phase._Adam`, the arithmetic of `torch.optim.Adam`'s CPU path), because `torch.optim` imports
   `torch._dynamo` on first use (1-4 s). `tests/engine/test_performance.py` checks both against the
   reference floats. The paper's fixed step count stays; `--phase-early-stop` (a prefix of the same run)
