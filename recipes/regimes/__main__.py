@@ -27,7 +27,7 @@ from .grid import (
     CELLS,
     NEW,
     REPORT_SEEDS,
-    ROWS,
+    ROW_SETS,
     SANITY_CELLS,
     TIME_PHASE,
     TUNE_CELLS,
@@ -53,6 +53,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "--tune", action="store_true", help=f"the tuning run: seeds {list(TUNE_SEEDS)}, tuning cells"
     )
     p.add_argument("--cells", nargs="+", default=None, help="subset of cells by name")
+    p.add_argument(
+        "--rows", choices=sorted(ROW_SETS), default="report", help="set of rows (methods); default report"
+    )
     p.add_argument("--jobs", type=int, default=2, help="cells run at the same time (processes)")
     p.add_argument("--out", type=Path, default=None, help="report (default docs/results/regimes.md)")
     p.add_argument(
@@ -93,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         budgets = (20, 60)
         kw.update(budgets=budgets, n_rollouts=2, horizon=200, batch=256)
     name = "regimes_quick" if args.quick else ("regimes_tune" if args.tune else "regimes")
+    if args.rows != "report":
+        name += "_" + args.rows.replace("-", "_")
     out = args.out or Path("docs/results") / f"{name}.md"
     raw = args.json or Path("outputs/regimes") / f"{name}.json"
     if args.render_only:
@@ -102,18 +107,21 @@ def main(argv: list[str] | None = None) -> int:
             [CellResult.from_json(r) for r in saved["cells"]],
             saved["checks"],
             out,
-            rows=ROWS,
+            rows=ROW_SETS[meta.get("rows", "report")],
             budgets=tuple(meta["budgets"]),
             seeds=tuple(meta["seeds"]),
             command=meta["command"],
             wall=meta["wall"],
             grid_seconds=meta["grid_seconds"],
             quick=meta["quick"],
-            notes=NOTES.read_text() if NOTES.exists() and not meta["quick"] else "",
+            notes=NOTES.read_text()
+            if NOTES.exists() and not meta["quick"] and meta.get("rows", "report") == "report"
+            else "",
         )
         print(f"wrote {out} from {raw}")
         return 0
-    jobs = [(c, ROWS, seeds, kw) for c in cells]
+    rows = ROW_SETS[args.rows]
+    jobs = [(c, rows, seeds, kw) for c in cells]
     t0 = time.time()
     if args.jobs > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
@@ -128,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
             "PACER (recovery)": CurationConfig.from_preset(NEW, phase=TIME_PHASE),
             "PACER (paper)": CurationConfig.from_preset("paper", phase=TIME_PHASE),
         }
+        if args.rows != "report":  # a tuning set: is each variant still calibrated on clean data?
+            configs.update(
+                {r.name: r.config() for r in rows if r.kind == "curated" and r.name not in configs}
+            )
         checks = run_checks(configs, quick=args.quick)
         checks["seconds"] = time.time() - t1
     command = "python -m recipes.regimes " + " ".join(
@@ -140,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": list(seeds),
         "budgets": list(budgets),
         "quick": args.quick,
+        "rows": args.rows,
     }
     raw.parent.mkdir(parents=True, exist_ok=True)
     raw.write_text(json.dumps({"cells": results, "checks": checks, "meta": meta}, indent=1))
@@ -147,14 +160,14 @@ def main(argv: list[str] | None = None) -> int:
         [CellResult.from_json(r) for r in results],
         checks,
         out,
-        rows=ROWS,
+        rows=rows,
         budgets=budgets,
         seeds=seeds,
         command=meta["command"],
         wall=meta["wall"],
         grid_seconds=grid_seconds,
         quick=args.quick,
-        notes=NOTES.read_text() if NOTES.exists() and not args.quick else "",
+        notes=NOTES.read_text() if NOTES.exists() and not args.quick and args.rows == "report" else "",
     )
     print(f"wrote {out} ({time.time() - started:.0f} s)")
     return 0

@@ -139,6 +139,36 @@ ROWS: tuple[Row, ...] = (
 "repair only" trains on its y* with unit weights (the policy's ``use_weights=false``)."""
 
 
+def _variant(name: str, **overrides: Any) -> Row:
+    return Row(name, "curated", NEW, tuple(overrides.items()))
+
+
+_BY_NAME = {r.name: r for r in ROWS}
+ROW_SETS: dict[str, tuple[Row, ...]] = {
+    "report": ROWS,
+    "dead-zone": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
+        _BY_NAME["recovery, no pooling"],
+        _variant("recovery, dead zone 1.5", z_deadzone=1.5),
+        _variant("recovery, dead zone 1", z_deadzone=1.0),
+        _variant("recovery, z window 1", z_window=1),
+        _variant("recovery, z window 1, dead zone 1", z_window=1, z_deadzone=1.0),
+        _variant("recovery, no pace/detrend", pace_window=0, detrend_window=0),
+        _variant("recovery, windows 81", pace_window=81, detrend_window=81),
+        _BY_NAME["Oracle (clean command)"],
+    ),
+    "dead-zone-validation": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
+        _variant("recovery, dead zone 1.5", z_deadzone=1.5),
+        _BY_NAME["Oracle (clean command)"],
+    ),
+}
+"""Named sets of rows (``--rows``): ``report`` is the benchmark; the others are tuning runs kept so that the
+numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tuning cells and seeds
+(``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
+neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``)."""
+
+
 def _code_version() -> str:
     root = Path(__file__).resolve().parents[2] / "pacer_curate"
     h = hashlib.sha256()

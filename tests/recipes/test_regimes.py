@@ -128,6 +128,17 @@ def test_seed_agreement_counts_the_paired_seeds_on_which_a_row_beats_bc() -> Non
     assert lines[-1] == "| base | 2/3 | 1/3 | 3/3 |"
 
 
+def test_every_row_set_names_its_rows_once_and_builds_valid_configs() -> None:
+    from recipes.regimes.grid import ROW_SETS, ROWS
+
+    assert ROW_SETS["report"] is ROWS
+    for rows in ROW_SETS.values():
+        assert len({r.name for r in rows}) == len(rows) and rows[0].name == "BC"
+        for r in rows:
+            if r.kind not in ("bc", "oracle", "oracle_frames"):
+                assert r.config().phase.method == "time"  # validated on construction
+
+
 def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
     out, raw = tmp_path / "regimes.md", tmp_path / "regimes.json"
     cmd = [
