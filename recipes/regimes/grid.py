@@ -144,12 +144,13 @@ def _variant(name: str, **overrides: Any) -> Row:
 
 
 _BY_NAME = {r.name: r for r in ROWS}
+_DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
     "dead-zone": (
         *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
         _BY_NAME["recovery, no pooling"],
-        _variant("recovery, dead zone 1.5", z_deadzone=1.5),
+        _DEAD_ZONE_15,
         _variant("recovery, dead zone 1", z_deadzone=1.0),
         _variant("recovery, z window 1", z_window=1),
         _variant("recovery, z window 1, dead zone 1", z_window=1, z_deadzone=1.0),
@@ -159,7 +160,7 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
     ),
     "dead-zone-validation": (
         *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
-        _variant("recovery, dead zone 1.5", z_deadzone=1.5),
+        _DEAD_ZONE_15,
         _BY_NAME["Oracle (clean command)"],
     ),
 }

@@ -91,6 +91,7 @@ def test_report_handles_skipped_ablations_and_full_circle(tmp_path) -> None:
 def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     out, doc = tmp_path / "run", tmp_path / "doc" / "franka_wipe.md"
     cmd = [sys.executable, "-m", "recipes.franka_wipe", "--smoke", "--out", str(out), "--doc", str(doc)]
+    cmd += ["--jobs", "2"]  # the six trainings overlap: 3.8 min instead of 6.1 on the 2-core box
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     text = doc.read_text()
