@@ -271,7 +271,7 @@ def detect_version(root: Path) -> str:
         raise DatasetError(f"input {root} does not exist; pass a LeRobot dataset directory or repo id")
     if not root.is_dir():
         raise DatasetError(f"input {root} is not a directory; pass a LeRobot dataset directory or repo id")
-    info_path = root / "meta" / "info.json"
+    info_path = root / INFO_PATH
     if not info_path.is_file():
         raise DatasetError(
             f"{root} is not a LeRobot dataset (no meta/info.json); pass the dataset's root folder"
@@ -333,7 +333,7 @@ def _template_matches(template: Any, expected: list[tuple[str, dict]]) -> bool:
 def _read_v30(root: Path) -> SourceDataset:
     from pacer_curate.validate import check_info, check_template
 
-    info_path = root / "meta" / "info.json"
+    info_path = root / INFO_PATH
     info = _load_json(info_path)
     warnings = check_info(info, info_path, V30)
     paths = sorted((root / "data").glob("*/*.parquet"))  # the files LeRobot itself loads, in its order
@@ -482,7 +482,7 @@ def _v21_data_files(root: Path, info: dict, legacy: list[dict], warnings: list[s
     """The parquet file of each listed episode (data_path, else the standard v2.1 template)."""
     from pacer_curate.validate import check_template
 
-    info_path = root / "meta" / "info.json"
+    info_path = root / INFO_PATH
     chunks_size = int(info["chunks_size"])
 
     def fields(idx: int) -> dict:
@@ -538,7 +538,7 @@ def _read_v21(root: Path) -> SourceDataset:
     """
     from pacer_curate.validate import check_info, check_template
 
-    info_path = root / "meta" / "info.json"
+    info_path = root / INFO_PATH
     info = _load_json(info_path)
     warnings = check_info(info, info_path, V21)
     for name in ("episodes.jsonl", "tasks.jsonl"):

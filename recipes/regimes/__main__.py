@@ -71,6 +71,11 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def _notes(quick: bool, rows: str) -> str:
+    """The hand-written notes, for the full report only (they discuss its rows)."""
+    return NOTES.read_text() if NOTES.exists() and not quick and rows == "report" else ""
+
+
 def _cell_job(args: tuple) -> dict:
     regime, rows, seeds, kw = args
     return run_cell(regime, rows, seeds, **kw).to_json()
@@ -114,9 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             wall=meta["wall"],
             grid_seconds=meta["grid_seconds"],
             quick=meta["quick"],
-            notes=NOTES.read_text()
-            if NOTES.exists() and not meta["quick"] and meta.get("rows", "report") == "report"
-            else "",
+            notes=_notes(meta["quick"], meta.get("rows", "report")),
         )
         print(f"wrote {out} from {raw}")
         return 0
@@ -167,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         wall=meta["wall"],
         grid_seconds=grid_seconds,
         quick=args.quick,
-        notes=NOTES.read_text() if NOTES.exists() and not args.quick and args.rows == "report" else "",
+        notes=_notes(args.quick, args.rows),
     )
     print(f"wrote {out} ({time.time() - started:.0f} s)")
     return 0

@@ -139,14 +139,14 @@ def agreement_lines(cells: list[CellResult], budgets: tuple[int, ...]) -> list[s
     its ratio to BC is decided by the seed-to-seed spread of the closed loop.
     """
     rows = [r for r in AGREEMENT_ROWS if r in cells[0].rows]
-    n = len(cells[0].seeds)
+    n, m = len(cells[0].seeds), len(cells)
     lines = []
     for b in budgets:
-        clear = sum(seed_wins(c, b, rows[-1]) == n for c in cells)
+        clear = {r: sum(seed_wins(c, b, r) == n for c in cells) for r in rows}
+        others = "; ".join(f"{r}: {clear[r]}/{m}" for r in rows[:-1])
         lines.append(
-            f"- {b} steps: the {rows[-1]} row beats BC on all {n} seeds in {clear}/{len(cells)} cells; "
-            + "; ".join(f"{r}: {sum(seed_wins(c, b, r) == n for c in cells)}/{len(cells)}" for r in rows[:-1])
-            + "."
+            f"- {b} steps: the {rows[-1]} row beats BC on all {n} seeds in {clear[rows[-1]]}/{m} cells; "
+            f"{others}."
         )
     head = " | ".join(f"{r}, {b}" for b in budgets for r in rows)
     lines += ["", f"| cell | {head} |", "|---|" + "---|" * (len(rows) * len(budgets))]
