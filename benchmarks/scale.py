@@ -1,8 +1,9 @@
 """Scale benchmark of the PACER engine: per-stage times, peak memory and the naive per-demo reference.
 
     python -m benchmarks.scale                 # the full grid (10k to 1M frames), writes docs/performance.md
-    python -m benchmarks.scale --quick --out X # a smoke test in seconds (add --no-e2e to skip LeRobot I/O)
+    python -m benchmarks.scale --quick --out X # a smoke test in seconds (add --no-e2e to skip dataset I/O)
     python -m benchmarks.scale --case e2e:1000:1000:14:default   # one case (kind:demos:frames:dims:config)
+    python -m benchmarks.scale --case startup:0:0:0    # only the start-up table (fresh pacer-curate runs)
     python -m benchmarks.scale --config default        # only the cases of one configuration
 
 Each case runs in a fresh subprocess so that its peak RSS (``resource.getrusage(...).ru_maxrss``) is its
@@ -12,7 +13,9 @@ the project's default: the state-conditioned consensus of :mod:`pacer_curate.con
 curate synthetic arrays with :func:`pacer_curate.pipeline.curate` and, where asked (paper only), rerun the
 ribbon, trust and repair stages with a naive per-demo leave-one-out loop on the same arrays, checking that
 its weights are identical. ``e2e`` cases write a LeRobot v3.0 dataset (parquet in the v3.0 layout, written
-directly) and time :func:`pacer_curate.curate_dataset` on it: read, curate, write.
+directly) and time :func:`pacer_curate.curate_dataset` on it: read, curate, write. The ``startup`` case
+times fresh processes: ``pacer-curate --help`` and ``pacer-curate IN OUT`` on a 36,000-frame dataset with
+each preset (:data:`STARTUP`).
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ class Case:
 
     @property
     def label(self) -> str:
+        if self.kind == "startup":  # both presets (STARTUP)
+            return "startup"
         jobs = "" if self.jobs is None else f":jobs{self.jobs}"
         return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}{jobs}"
 
@@ -90,10 +95,11 @@ QUICK = [
 CONFIGS = {
     "paper": "`CurationConfig.from_preset('paper')`, the paper's math: learned phase, 96 bins, z = r / MAD, "
     "the phase-only LOO anchor whose statistics `pacer_curate.trust` computes",
-    "default": "`CurationConfig()`, the project's default: phase `auto` (the learned phase when its quality "
-    "report is ok), 96 bins, the state-conditioned anchor of `pacer_curate.consensus` aligned on the "
-    "nearest frames of at most 32 other demos (`align='nearest'`, `align_max_demos=32`), the demo's own "
-    "pace and trend (41 frames), evidence pooled over 5 frames, centred z with a dead zone of 2",
+    "default": "`CurationConfig()`, the project's default: phase `auto` (the learned phase, stopped early, "
+    "when its quality report is ok), 96 bins, the state-conditioned anchor of `pacer_curate.consensus` "
+    "aligned on the nearest frames of at most 32 other demos (`align='nearest'`, `align_max_demos=32`), "
+    "the demo's own pace and trend (41 frames), evidence pooled over 5 frames, centred z with a dead zone "
+    "of 2",
 }
 """The configurations the cases name (``Case.config``), as the doc describes them."""
 
@@ -267,30 +273,52 @@ def _peak_workers_mb() -> float:
 
 def _config(quick: bool, name: str = "paper"):
     """The case's configuration: the preset ``name`` (:data:`CONFIGS`); ``quick``: 12 bins and the time
-    phase (no torch)."""
+    phase (no learned phase)."""
     from pacer_curate.config import CurationConfig
 
     quick_overrides = {"bins": 12, "phase": {"method": "time"}} if quick else {}
     return CurationConfig.from_preset(name, **quick_overrides)
 
 
-def _imports(quick: bool, lerobot: bool) -> float:
-    """Import what the timed run would import lazily (torch for the learned phase, LeRobot's I/O), so the
-    stage times measure work, not imports; returns the import time."""
-    t0 = time.perf_counter()
-    import pacer_curate.pipeline  # noqa: F401
+def _imports(quick: bool, config: str = "default") -> float:
+    """Import what a curation of the configuration ``config`` imports, and nothing more, so that the stage
+    times measure work, not imports, and ``rss_imports_mb`` is the floor a curation process really has:
+    the engine and the dataset I/O (:data:`CURATION_MODULES`), the tiny learned phase (it imports
+    threadpoolctl and tqdm lazily) where the configuration's phase is learned, and ``scipy.ndimage`` where
+    its consensus takes running medians (``consensus.window_median``). Returns the import time.
 
-    if not quick:  # torch, and what its first training step imports lazily
+    A curation imports neither torch, LeRobot, ``datasets`` nor ``sklearn.metrics``
+    (``tests/engine/test_performance.py`` checks this of the modules imported here)."""
+    import importlib
+
+    t0 = time.perf_counter()
+    for name in CURATION_MODULES:
+        importlib.import_module(name)
+    from pacer_curate.consensus import uses_consensus
+
+    cfg = _config(quick, config)
+    if cfg.phase.method in ("learned", "auto"):  # what the first training step imports lazily
         from pacer_curate.config import PhaseConfig
         from pacer_curate.phase import estimate_phase
 
         estimate_phase(np.zeros((8, 2)), np.repeat([0, 1], 4), PhaseConfig(steps=2, pairs_per_step=4), 0)
-    if lerobot:
-        import datasets  # noqa: F401
-        import lerobot.datasets.compute_stats  # noqa: F401
-        import lerobot.datasets.feature_utils  # noqa: F401
-        import lerobot.datasets.io_utils  # noqa: F401
+    if uses_consensus(cfg) and max(cfg.pace_window, cfg.detrend_window, cfg.z_window) > 1:
+        import scipy.ndimage  # noqa: F401  (consensus.window_median imports it lazily)
     return time.perf_counter() - t0
+
+
+CURATION_MODULES = (
+    "pacer_curate.pipeline",
+    "pacer_curate.curation",
+    "pacer_curate.dataset_io",
+    "pacer_curate.metrics",
+    "pacer_curate.hub",
+    "pacer_curate.validate",  # imported lazily by curation and dataset_io
+    "pacer_curate.videos",
+)
+"""The modules of a ``pacer-curate IN OUT`` run that :func:`_imports` imports before the timed call."""
+NOT_IMPORTED = ("torch", "lerobot", "datasets", "sklearn.metrics")
+"""Modules a curation no longer imports (``tests/engine/test_performance.py``)."""
 
 
 def _count_exact_residuals() -> list[int]:
@@ -309,9 +337,9 @@ def _count_exact_residuals() -> list[int]:
 
 
 def run_arrays(case: Case, quick: bool) -> dict:
+    imports = _imports(quick, case.config)
     from pacer_curate import pipeline
 
-    imports = _imports(quick, lerobot=False)
     base = _peak_rss_mb()
     data = make_arrays(case.demos, case.frames, case.dims)
     cfg = _config(quick, case.config)
@@ -365,7 +393,6 @@ TRACED = {
     "pacer_curate.dataset_io": ["read_dataset", "write_curated"],
     "pacer_curate.pipeline": [
         "estimate_phase_report",
-        "estimate_phase",
         "compute_ribbon",
         "curate_consensus",
         "choose_tangent",
@@ -374,7 +401,9 @@ TRACED = {
     ],
     "pacer_curate.trust": ["loo_statistics"],
 }
-"""Functions whose RSS before / peak during / after an end-to-end run records (the memory table)."""
+"""Functions whose RSS before / peak during / after an end-to-end run records (the memory table); each is
+looked up in its module when called, so wrapping the module's name traces every call
+(``tests/engine/test_performance.py`` checks that the names exist)."""
 
 
 def _trace_memory() -> list[dict]:
@@ -404,13 +433,7 @@ def _trace_memory() -> list[dict]:
 def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
     import pacer_curate
 
-    t_imports = time.perf_counter()
-    _imports(quick, lerobot=True)
-    import pacer_curate.curation  # noqa: F401  (and what it imports lazily: metrics, hub)
-    import pacer_curate.hub  # noqa: F401
-    import pacer_curate.metrics  # noqa: F401
-
-    imports = time.perf_counter() - t_imports
+    imports = _imports(quick, case.config)
     base = _peak_rss_mb()
     memory = _trace_memory()
     t0 = time.perf_counter()
@@ -430,37 +453,74 @@ def run_e2e(case: Case, quick: bool, data_dir: Path) -> dict:
     )
 
 
+STARTUP_DATA = (200, 180, 14)
+"""(demos, frames per demo, dims) of the dataset that the start-up case curates: 36,000 frames."""
+
+
+def _curation_command(config: str) -> str:
+    """The command line of a ``pacer-curate IN OUT`` run of the preset ``config``, as markdown."""
+    preset = "" if config == "default" else f" --preset {config}"
+    return f"`pacer-curate IN OUT --overwrite --quiet{preset}`"
+
+
+def _curation_name(config: str) -> str:
+    """The :data:`STARTUP` entry of a fresh ``pacer-curate IN OUT`` process of the preset ``config``."""
+    demos, frames, dims = STARTUP_DATA
+    return f"{_curation_command(config)} ({demos * frames:,} frames, {dims}-D)"
+
+
+_CLI = [sys.executable, "-m", "pacer_curate.cli"]
 STARTUP = {
-    "`pacer-curate --help`": [sys.executable, "-m", "pacer_curate.cli", "--help"],
-    "imports of a curation (torch, LeRobot's I/O, the engine)": [
-        sys.executable,
-        "-c",
-        "import benchmarks.scale as s; s._imports(False, lerobot=True); import pacer_curate.curation",
-    ],
+    "`pacer-curate --help`": [*_CLI, "--help"],
+    _curation_name("default"): [*_CLI, "IN", "OUT", "--overwrite", "--quiet"],
+    _curation_name("paper"): [*_CLI, "IN", "OUT", "--overwrite", "--quiet", "--preset", "paper"],
 }
-"""What a fresh process pays before any work, timed without and with a bytecode cache."""
+"""Fresh processes timed without and with a bytecode cache: the CLI's help, and a whole curation of the
+:data:`STARTUP_DATA` dataset (``IN`` and ``OUT`` stand for its folders) with each preset, imports included."""
 
 
 def run_startup(quick: bool) -> dict:
     """Wall time of each :data:`STARTUP` command in a fresh process, without a bytecode cache (as this
     environment runs, ``PYTHONDONTWRITEBYTECODE=1``) and with one (a temporary ``PYTHONPYCACHEPREFIX``,
-    filled by one untimed run): the best of 3 each."""
+    filled by one untimed run): the best of 3 each (of 1 with ``quick``). The curations read a dataset of
+    :data:`STARTUP_DATA` (:func:`make_arrays`, :func:`write_dataset`) built once in a temporary folder, and
+    each writes OUT anew (OUT is removed before every run, so every run does the same work)."""
+    import shutil
+
     out: dict = {}
-    with tempfile.TemporaryDirectory(prefix="pacer-pycache-") as tmp:
-        for name, cmd in STARTUP.items():
+    repeats = 1 if quick else 3
+    with tempfile.TemporaryDirectory(prefix="pacer-startup-") as tmp:
+        data_in, data_out = Path(tmp) / "in", Path(tmp) / "out"
+        write_dataset(data_in, make_arrays(*STARTUP_DATA))
+        for name, template in STARTUP.items():
+            cmd = [{"IN": str(data_in), "OUT": str(data_out)}.get(arg, arg) for arg in template]
             for cached in (False, True):
                 env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPYCACHEPREFIX": f"{tmp}/cache"}
                 env.pop("PYTHONDONTWRITEBYTECODE", None)
                 if not cached:  # an empty cache that stays empty: every module compiled from source
                     env.update(PYTHONPYCACHEPREFIX=f"{tmp}/empty", PYTHONDONTWRITEBYTECODE="1")
                 runs = []
-                for k in range((1 if quick else 3) + cached):
+                for k in range(repeats + cached):
+                    shutil.rmtree(data_out, ignore_errors=True)
                     t0 = time.perf_counter()
-                    subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, check=True, timeout=600)
+                    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+                    wall = time.perf_counter() - t0
+                    if proc.returncode:
+                        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+                        raise RuntimeError(f"{name} failed (exit {proc.returncode}): " + " | ".join(tail))
                     if not (cached and k == 0):  # the first cached run writes the cache
-                        runs.append(time.perf_counter() - t0)
-                out.setdefault(name, {})["cached" if cached else "uncached"] = min(runs) if runs else None
-    return dict(startup=out, total=0.0, rss_mb=0.0, rss_imports_mb=0.0, timings={})
+                        runs.append(wall)
+                out.setdefault(name, {})["cached" if cached else "uncached"] = min(runs)
+    demos, frames, dims = STARTUP_DATA
+    return dict(
+        startup=out,
+        best_of=repeats,
+        dataset=dict(demos=demos, frames=frames, dims=dims),
+        total=0.0,
+        rss_mb=0.0,
+        rss_imports_mb=0.0,
+        timings={},
+    )
 
 
 def worker(case: Case, quick: bool, data_dir: Path | None) -> None:
@@ -553,10 +613,11 @@ def render(
     head = (
         f"All figures on this page: `{command}` on {machine}, {when}"
         f"{' (--quick smoke test, not a measurement)' if quick else ''}. Each case ran in a fresh "
-        "subprocess; peak RSS is that process's `ru_maxrss` (the imports' share in brackets: Python, numpy, "
-        "torch for the learned phase, LeRobot for the I/O; after `worker`, the largest peak of the processes "
-        "it forked for the aligned consensus, which counts the parent's pages a worker reads: they are "
-        f"shared, not copied).{loaded}"
+        "subprocess; peak RSS is that process's `ru_maxrss` (the imports' share in brackets: what a curation "
+        "imports, `benchmarks.scale._imports`: Python, numpy, pandas, pyarrow, the engine and its dataset "
+        "I/O, scipy.ndimage for `default`'s running medians; after `worker`, the largest peak of the "
+        "processes it forked for the aligned consensus, which counts the parent's pages a worker reads: they "
+        f"are shared, not copied).{loaded}"
     )
     configs = sorted({case.config for case, _ in results}, key=list(CONFIGS).index)
     lines = ["# Performance and scale", "", head, "", "Configurations (the `config` column):", ""]
@@ -615,14 +676,30 @@ def render(
     lines += [
         "",
         "`total` is the `curate_dataset` call (it includes the input fingerprint and the run record, which "
-        "the stage columns do not); `imports` is the one-off import of torch, LeRobot, datasets and "
-        "scikit-learn that a fresh `pacer-curate` process pays on top.",
+        "the stage columns do not); `imports` is the one-off import of the modules a curation uses "
+        "(`benchmarks.scale._imports`: the engine, the dataset I/O, numpy, pandas, pyarrow, scipy.ndimage "
+        "for `default`; no torch, LeRobot or datasets), which a fresh process pays on top; the start-up "
+        "table below times whole fresh `pacer-curate IN OUT` processes.",
     ]
     for name in configs:
         lines += memory_table(results, name)
     lines += startup_table(results)
-    lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", STATIC]
+    static = STATIC.replace("@IMPORTS_FLOOR@", _imports_floor(results))
+    lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", static]
     return "\n".join(lines) + "\n"
+
+
+def _imports_floor(results: list[tuple[Case, dict]]) -> str:
+    """The RSS after the imports of the largest end-to-end case of each configuration, as a sentence."""
+    floors = []
+    for config in CONFIGS:
+        e2e = [(c, r) for c, r in results if c.kind == "e2e" and c.config == config]
+        if e2e:
+            case, r = max(e2e, key=lambda cr: (cr[0].total, cr[0].demos))
+            floors.append(f"{r['rss_imports_mb']:,.0f} MB (`{config}`, {case.total:,} frames)")
+    if not floors:
+        return ""
+    return " In this run the floor, Python included, is " + " and ".join(floors) + "."
 
 
 def memory_table(results: list[tuple[Case, dict]], config: str = "paper") -> list[str]:
@@ -660,21 +737,37 @@ def _find(results: list[tuple[Case, dict]], kind: str, demos: int, frames: int, 
     return None
 
 
+def _startup_result(results: list[tuple[Case, dict]]) -> dict:
+    return next((r for c, r in results if c.kind == "startup"), {})
+
+
 def _startup(results: list[tuple[Case, dict]]) -> dict:
-    return next((r["startup"] for c, r in results if c.kind == "startup"), {})
+    return _startup_result(results).get("startup", {})
 
 
 def startup_table(results: list[tuple[Case, dict]]) -> list[str]:
-    """Seconds a fresh process takes before any work, without and with a bytecode cache."""
-    measured = _startup(results)
+    """Seconds a fresh process takes: ``--help``, and a whole curation of a small dataset, without and with
+    a bytecode cache."""
+    r = _startup_result(results)
+    measured = r.get("startup")
     if not measured:
         return []
+    data = r.get("dataset")
+    dataset = ""
+    if data:
+        total = data["demos"] * data["frames"]
+        dataset = (
+            f" The curations read a LeRobot v3.0 dataset of {total:,} frames ({data['demos']} demos x "
+            f"{data['frames']} frames, {data['dims']}-D, `make_arrays` + `write_dataset`, as the end-to-end "
+            "cases) and write OUT anew: the imports, the read, the curation (with `--jobs` at its default, "
+            "every usable core) and the write, as a user's `pacer-curate IN OUT` run pays them."
+        )
     lines = ["", "## Start-up", ""]
     lines += [
-        "`benchmarks.scale.run_startup`: the wall time of a fresh process (best of 3), with every module "
-        "compiled from source (an empty `PYTHONPYCACHEPREFIX` and `PYTHONDONTWRITEBYTECODE=1`, as this "
-        "environment runs) and with a warm bytecode cache (what an installed package usually has). The "
-        "imports are what the `imports` column above adds to a `pacer-curate IN OUT` run.",
+        f"`benchmarks.scale.run_startup`: the wall time of a fresh process (best of {r.get('best_of', 3)}), "
+        "with every module compiled from source (an empty `PYTHONPYCACHEPREFIX` and "
+        "`PYTHONDONTWRITEBYTECODE=1`, as this environment runs) and with a warm bytecode cache (what an "
+        f"installed package usually has).{dataset}",
         "",
         *_header("command", "no bytecode cache (s)", "bytecode cache (s)"),
     ]
@@ -685,14 +778,14 @@ def startup_table(results: list[tuple[Case, dict]]) -> list[str]:
 
 def targets(results: list[tuple[Case, dict]]) -> list[str]:
     out = []
-    help_time = _startup(results).get("`pacer-curate --help`")
+    startup = _startup(results)
+    help_time = startup.get("`pacer-curate --help`")
     if help_time:
         worst = max(help_time.values())
         out.append(
             f"- `pacer-curate --help` under 1 s: **{'met' if worst < 1 else 'not met'}** "
             f"({help_time['uncached']:.2f} s without a bytecode cache, {help_time['cached']:.2f} s with one)."
         )
-    imports = _startup(results).get("imports of a curation (torch, LeRobot's I/O, the engine)")
     r = _find(results, "arrays", 1000, 100, 14, "paper")
     if r and r.get("naive"):
         fast = _stage(r["timings"], "ribbon", "trust", "repair")
@@ -705,18 +798,19 @@ def targets(results: list[tuple[Case, dict]]) -> list[str]:
             f"{fast:.2f} s vs {slow:.1f} s, weights {'identical' if same else 'DIFFERENT'})."
         )
     for config in CONFIGS:
-        for demos, frames, limit in [(1000, 1000, 60), (5000, 200, 60), (200, 180, 4)]:
+        for demos, frames, limit in [(1000, 1000, 60), (5000, 200, 60)]:
             r = _find(results, "e2e", demos, frames, 14, config)
             if r:
                 met = r["total"] < limit
                 fresh = r["total"] + r.get("imports", 0.0)
-                cached = f", {r['total'] + imports['cached']:.1f} s with a bytecode cache" if imports else ""
                 out.append(
                     f"- {demos * frames:,} frames ({demos} demos x {frames} frames, 14-D, `{config}`) end to "
                     f"end under {limit} s: **{'met' if met else 'not met'}** for the `curate_dataset` call "
-                    f"({r['total']:.1f} s); a fresh process adds its one-off imports: {fresh:.1f} s in all "
-                    f"without a bytecode cache{cached} (limit {limit} s)."
+                    f"({r['total']:.1f} s); a fresh process adds its one-off imports "
+                    f"({r.get('imports', 0.0):.1f} s, measured in the case's process): {fresh:.1f} s in all "
+                    f"(limit {limit} s)."
                 )
+        out += _small_target(results, config, limit=4.0)
         big = [r for c, r in results if c.total >= 1_000_000 and c.kind == "e2e" and c.config == config]
         if big:
             worst = max(r["rss_mb"] for r in big)
@@ -726,6 +820,29 @@ def targets(results: list[tuple[Case, dict]]) -> list[str]:
                 f"**{'met' if met else 'not met'}** (worst {worst:,.0f} MB; see 'Where the memory goes')."
             )
     return out or ["- (no acceptance case in this run)"]
+
+
+def _small_target(results: list[tuple[Case, dict]], config: str, limit: float) -> list[str]:
+    """The 36k-frame target, judged on the wall time of a fresh ``pacer-curate IN OUT`` process (the
+    start-up table, with a bytecode cache); the ``curate_dataset`` call of the e2e case only as context."""
+    demos, frames, dims = STARTUP_DATA
+    what = f"{demos * frames:,} frames ({demos} demos x {frames} frames, {dims}-D, `{config}`) end to end"
+    r = _find(results, "e2e", demos, frames, dims, config)
+    call = f"; the `curate_dataset` call alone: {r['total']:.1f} s" if r else ""
+    t = _startup(results).get(_curation_name(config))
+    if t:
+        met = t["cached"] < limit
+        return [
+            f"- {what} under {limit:g} s, a fresh process: **{'met' if met else 'not met'}** "
+            f"({t['cached']:.1f} s with a bytecode cache, {t['uncached']:.1f} s without one, for "
+            f"{_curation_command(config)}{call})."
+        ]
+    if r:
+        return [
+            f"- {what} under {limit:g} s, a fresh process: **not measured** (judged on a fresh "
+            f"{_curation_command(config)} process in the start-up table, which this run did not time{call})."
+        ]
+    return []
 
 
 STATIC = """## How the exact leave-one-out kernel scales
@@ -749,16 +866,18 @@ bin per demo:
 
 ## Where the time goes, and more than one core
 
-* **The learned phase** is a fixed cost of 400 Adam steps on 4096 frames (2 x `pairs_per_step`) plus one
-  scoring pass. Two changes made it 1.5-3.6x cheaper with the same floats (the `phase` column: 5.7-5.9 s at
-  36k frames and 8.4-9.6 s at 1M frames in this page's version of commit 3a4cba2; 1.6 s and 4.5-6.3 s
-  now): the loss saturates on well-ranked
-  pairs and its gradients become subnormal floats, which the CPU handles slowly, so `phase.ranking_scores`
-  flushes subnormals to zero while it trains (and restores the caller's mode after); it steps a hand-written
-  Adam (`phase._Adam`, the arithmetic of `torch.optim.Adam`'s CPU path), because `torch.optim` imports
-  `torch._dynamo` on first use (1-4 s). `tests/engine/test_performance.py` checks both against the
-  reference floats. The paper's fixed step count stays; `--phase-early-stop` (a prefix of the same run)
-  remains an option because it changes the phase.
+* **The learned phase** (`phase.ranking_scores`) trains g_psi, a float32 MLP in numpy (`phase.Scorer`:
+  two hidden layers of 64 with SiLU, the forward and backward passes written out; `phase.Adam`, the update
+  of `torch.optim.Adam`), on one BLAS thread (`threadpoolctl`: a network this small only loses to threads,
+  and the scores do not depend on the core count), on 4096 frames per step (2 x `pairs_per_step`), then
+  scores every frame in blocks of `phase.SCORE_ROWS`. The passes reuse their (rows, hidden) buffers from
+  step to step: fresh 1 MB arrays at every step cost more than the arithmetic (the allocator hands them
+  back to the system and page-faults them in again). `tests/engine/test_phase_methods.py` checks the
+  gradients against torch's autograd and the Adam step against `torch.optim.Adam` to float32 rounding
+  (torch only in the tests). `default` stops early (`--phase-early-stop 0.002`: once the share of held-out
+  pairs ranked against time falls by less than 0.002 over 25 steps, so the steps run are a prefix of the
+  fixed-step run); the `paper` preset pins `early_stop = 0` and runs all 400 steps, so its `phase` column
+  is the full fixed cost.
 * **The aligned consensus** (`default`'s trust stage) is most of the default's time at 1M frames: per phase
   bin, a distance product between the bin's frames and the candidate frames of at most 33 demos, then a
   projection on each matched demo's polyline and two coordinate-wise medians. The bins are independent,
@@ -774,22 +893,21 @@ bin per demo:
 
 One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage tables above:
 
-* **imports** (before any data): torch (~450 MB resident once imported, needed by the learned phase and
-  by LeRobot's I/O modules), LeRobot and datasets (~190 MB more), pandas, pyarrow. This floor alone is more
-  than half of a 1.5 GB budget; it is not data. Two ways below it, not taken: the write path on pyarrow
-  alone (LeRobot's stats aggregation, HF feature schema and row-group writer re-implemented byte for
-  byte: datasets and LeRobot's I/O modules add ~190 MB when imported after torch on this box) and a numpy
-  learned phase (no torch; it changes the phase's floats and with them every published number of the paper
-  preset).
+* **imports** (before any data): a curation process imports neither torch, LeRobot nor datasets any more
+  (the learned phase is numpy; `dataset_io` writes LeRobot's files with hand-written copies of its
+  functions, each pinned to LeRobot's bytes and floats by a test), nor scikit-learn's metrics. What
+  remains: numpy, pyarrow, pandas, scipy.ndimage (the consensus's running medians, `default` only) and,
+  in a `pacer-curate` process, typer and rich for the command line (not in the cases' floor: they call
+  `curate_dataset`).@IMPORTS_FLOOR@
 * **allocator** (not applied; `benchmarks.scale.run_e2e` on the 5000 x 200 `paper` case in one process
-  with the setting made first, 2026-12-16 on this box): a fixed glibc `M_MMAP_THRESHOLD` of 1 MB returns
-  freed arrays to the system (peak 1,941 -> 1,807 MB) but costs a page fault per large allocation (23.6 s
-  -> 31.9 s); `pyarrow.jemalloc_set_decay_ms(0)` gave 1,865 MB.
+  with the setting made first, when a curation still imported torch): a fixed glibc `M_MMAP_THRESHOLD` of
+  1 MB returns freed arrays to the system and lowered the peak, but costs a page fault per large
+  allocation and made the run markedly slower; `pyarrow.jemalloc_set_decay_ms(0)` lowered the peak less.
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
   and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
 * **phase** (`phase.estimate_phase_report`): the learned phase scores the frames in blocks of
-  `phase.SCORE_ROWS` (8192; one batch held 1M x 64 float32 activations per layer and left ~290 MB of
-  freed heap resident); `phase_quality.state_geometry` holds a standardised copy of the state, its
+  `phase.SCORE_ROWS` (8192 rows; one batch of all frames would hold (N, 64) float32 activations per
+  layer); `phase_quality.state_geometry` holds a standardised copy of the state, its
   prefix sums until the demo ends are read off, and the distances to each demo's start in blocks of
   demos (`phase_quality.GEOMETRY_ELEMENTS`).
 * **the group stage of `pacer_curate.pipeline`**: one task in frame order is curated on views of the
@@ -899,8 +1017,8 @@ def main(argv: list[str] | None = None) -> None:
             cases.append(Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config, jobs))
     if args.no_e2e:
         cases = [c for c in cases if c.kind != "e2e"]
-    if args.config:
-        cases = [c for c in cases if c.config == args.config]
+    if args.config:  # the start-up case runs both presets
+        cases = [c for c in cases if c.config == args.config or c.kind == "startup"]
     load_before = os.getloadavg()
     sys.path.insert(0, str(ROOT))
     from recipes.machine import describe_machine
@@ -915,6 +1033,12 @@ def main(argv: list[str] | None = None) -> None:
             time.sleep(30)
             result = run_case(case, args.quick, args.timeout)
         results.append((case, result))
+        if case.kind == "startup":
+            runs = result["startup"].items()
+            times = "; ".join(f"{k}: {v['uncached']:.2f} / {v['cached']:.2f} s" for k, v in runs)
+            wall = time.perf_counter() - t0
+            print(f"{case.label}: (no bytecode cache / cache) {times} ({wall:.0f} s wall)", flush=True)
+            continue
         print(
             f"{case.label}{' +naive' if case.naive else ''}: {result['total']:.2f} s curate, "
             f"peak {result['rss_mb']:.0f} MB ({time.perf_counter() - t0:.0f} s wall)",

@@ -140,9 +140,10 @@ class PhaseConfig:
     )
     lr: float = param(3e-3, "Adam learning rate of g_psi.", interval=Interval(0, 1, "right"), panel="phase")
     early_stop: float = param(
-        0.0,
+        0.002,
         "(not in the paper) Stop the ranking loss early once the share of held-out pairs ranked against "
-        "time falls by less than this over 25 steps (e.g. 0.002; at most --phase-steps); 0 = off.",
+        "time falls by less than this over 25 steps (at most --phase-steps); 0 = off: all --phase-steps, "
+        "as the paper preset runs them.",
         interval=Interval(0, 1),
         panel="phase",
     )
@@ -381,7 +382,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "tangent": "auto",
         "no_support": "keep",
         "leave_one_out": True,
-        "phase": {"method": "learned", "normalise": "global"},
+        "phase": {"method": "learned", "normalise": "global", "early_stop": 0.0},
     },
 }
 """Named sets of field values applied on top of the dataclass defaults (``--preset``). ``default`` is what

@@ -82,7 +82,13 @@ def _ridge_solve(u: np.ndarray, y: np.ndarray, v: np.ndarray, ridge: float) -> n
 
 
 def robust_gain(
-    dx: np.ndarray, da: np.ndarray, *, ridge: float, tukey_c: float = 4.685, iters: int = 5
+    dx: np.ndarray,
+    da: np.ndarray,
+    *,
+    ridge: float,
+    tukey_c: float = 4.685,
+    iters: int = 5,
+    overwrite_dx: bool = False,
 ) -> np.ndarray:
     """The state-feedback map G of the state-conditioned anchor, by ridge-regularised Tukey IRLS.
 
@@ -96,6 +102,7 @@ def robust_gain(
 
     Args:
         dx: (n, d_x) state deviations; da: (n, d_a) action deviations (rows without support removed).
+        overwrite_dx: scale ``dx`` in place (no (n, d_x) copy; for a caller's temporary).
 
     Returns:
         G: (d_a, d_x), in the original (unscaled) units.
@@ -103,12 +110,13 @@ def robust_gain(
     if dx.shape[0] < 2:
         return np.zeros((da.shape[1], dx.shape[1]))
     scale = scale_of(dx)
-    u = dx / scale
+    u = np.divide(dx, scale, out=dx if overwrite_dx else None)
     v = np.ones(len(u))
     g = _ridge_solve(u, da, v, ridge)
     for _ in range(iters):
         fit = u @ g.T
         v = _centred_tukey(_row_norms(np.subtract(da, fit, out=fit)), tukey_c)
+        del fit  # before the solve's own (n, d_x) temporary
         if v.sum() <= 0:
             break
         g = _ridge_solve(u, da, v, ridge)
@@ -603,11 +611,24 @@ def _row_blocks(n: int, d: int) -> list[slice]:
     return [slice(lo, min(lo + step, n)) for lo in range(0, n, step)]
 
 
-def _step(values: np.ndarray, nxt: np.ndarray) -> np.ndarray:
-    """values[nxt] - values[nxt - 1] (first differences at rows ``nxt``), in blocks of rows."""
+def _step(values: np.ndarray, nxt: np.ndarray, minus: np.ndarray | None = None) -> np.ndarray:
+    """v[nxt] - v[nxt - 1] (first differences at rows ``nxt``) of v = ``values`` (- ``minus``), in blocks
+    of rows: the floats of differencing the full v, without forming it."""
     out = np.empty((nxt.size, values.shape[1]))
     for rows in _row_blocks(*out.shape):
-        np.subtract(values[nxt[rows]], values[nxt[rows] - 1], out=out[rows])
+        later, earlier = values[nxt[rows]], values[nxt[rows] - 1]
+        if minus is not None:
+            later -= minus[nxt[rows]]
+            earlier -= minus[nxt[rows] - 1]
+        np.subtract(later, earlier, out=out[rows])
+    return out
+
+
+def _row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.sum(a * b, axis=1)`` in blocks of rows (the same floats, no (N, d) temporary)."""
+    out = np.empty(len(a))
+    for rows in _row_blocks(*a.shape):
+        out[rows] = np.sum(a[rows] * b[rows], axis=1)
     return out
 
 
@@ -689,26 +710,33 @@ def state_consensus(
         if alpha_s is None:
             fn = loo_fn if leave_one_out else _pooled
             alpha_s = _keep_label(fn(state, bin_index, episode, bins).anchor, supported, state)
-        dx = np.subtract(state, alpha_s, out=alpha_s)  # alpha_s is not needed again
-        da = action - alpha_a
+        dx = np.subtract(state, alpha_s, out=alpha_s)  # alpha_s is not needed again: its memory is dx's
+        alpha_s = None
+        # the supported rows; as views when that is every row (no (N, d) copies, the same floats)
+        fit_rows = slice(None) if supported.all() else supported
         if gain_fit == "difference":
             # first differences within demos: a constant slip bias (and a slow pace) cancels, so the fit sees
             # how the command changes as the state error changes, not which frames happen to be biased
             same = np.r_[episode[1:] == episode[:-1], False] & supported & np.r_[supported[1:], False]
             nxt = np.flatnonzero(same) + 1
-            g = robust_gain(_step(dx, nxt), _step(da, nxt), ridge=gain_ridge, tukey_c=tukey_c)
+            # the differences of da = action - alpha_a, formed without an (N, d) da (the same floats)
+            steps = _step(dx, nxt), _step(action, nxt, minus=alpha_a)
+            g = robust_gain(*steps, ridge=gain_ridge, tukey_c=tukey_c, overwrite_dx=True)
+            del steps
         else:
-            g = robust_gain(dx[supported], da[supported], ridge=gain_ridge, tukey_c=tukey_c)
+            g = robust_gain(dx[fit_rows], (action - alpha_a)[fit_rows], ridge=gain_ridge, tukey_c=tukey_c)
         if gain_scope == "per_bin":
+            da = (action - alpha_a)[fit_rows]
             gain = per_bin_gain(
-                dx[supported], da[supported], bin_index[supported], bins, g, prior=gain_prior, tukey_c=tukey_c
+                dx[fit_rows], da, bin_index[fit_rows], bins, g, prior=gain_prior, tukey_c=tukey_c
             )
+            del da
             a_hat = alpha_a + np.einsum("nax,nx->na", gain[bin_index], dx)
         else:
             gain = g
             fit = dx @ g.T
             a_hat = np.add(alpha_a, fit, out=fit)
-        del dx, da
+        del dx
         np.copyto(a_hat, action, where=~supported[:, None])
     else:
         a_hat = alpha_a
@@ -721,9 +749,9 @@ def state_consensus(
         usable &= ~(z0 > baseline_exclude)  # a first-pass suspect does not set the demo's own baseline
     if pace_window > 1:  # the demo's own local pace: a ~ (1 + rho_t) alpha_a + G dx, rho_t slowly varying
         base = alpha_a
-        norm2 = np.sum(base**2, axis=1)
+        norm2 = _row_dot(base, base)
         floor = (0.1 * np.median(np.sqrt(norm2[supported]))) ** 2 if supported.any() else 1.0
-        ratio = np.where(usable, np.sum(error * base, axis=1) / (norm2 + floor + 1e-300), np.nan)
+        ratio = np.where(usable, _row_dot(error, base) / (norm2 + floor + 1e-300), np.nan)
         rho = np.nan_to_num(window_median(ratio, episode, pace_window))
         paced = np.multiply(rho[:, None], base)
         a_hat = _keep_label(np.add(a_hat, paced, out=paced), supported, action)
@@ -734,7 +762,7 @@ def state_consensus(
         trend = window_median(error, episode, detrend_window, valid=usable)
         np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
         del trend
-        a_hat = _keep_label(np.subtract(action, error), supported, action)
+        a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)  # a_hat is ours
     if pool == "residual" and z_window > 1:
         error = window_mean(error, episode, z_window)
     residual = _row_norms(error)

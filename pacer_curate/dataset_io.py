@@ -3,10 +3,13 @@
 Reading never needs the videos or the Hub: ``meta/`` and ``data/`` parquet/json files are read directly with
 pyarrow, and v2.1 layouts (one parquet per episode, ``meta/*.jsonl``) are mapped to the v3.0 layout in memory.
 Writing goes to a temporary directory beside OUT that is renamed into place only when everything succeeded
-(:func:`atomic_directory`), so an exception or Ctrl-C leaves no partial OUT. LeRobot's own code writes the
-data files, their schema, the JSON files and the statistics (``lerobot.datasets.io_utils``, ``feature_utils``,
-``compute_stats``, ``lerobot.utils.io_utils``); what stays hand-written says why in a ``# hand-written:``
-line (table: docs/ecosystem.md, "What dataset_io.py reuses from LeRobot and what it writes itself").
+(:func:`atomic_directory`), so an exception or Ctrl-C leaves no partial OUT. Neither reading nor writing
+imports torch, LeRobot or ``datasets`` on the common path (``import lerobot.datasets.*`` loads torch and
+torchvision: seconds and ~700 MB): the data files, their schema, the JSON files and the statistics are
+written by hand-written copies of LeRobot's functions (``lerobot.datasets.io_utils``, ``feature_utils``,
+``compute_stats``, ``lerobot.utils.io_utils``), each pinned to give LeRobot's bytes and floats by a test;
+every hand-written piece says why in a ``# hand-written:`` line (table: docs/ecosystem.md, "What
+dataset_io.py reuses from LeRobot and what it writes itself").
 """
 
 from __future__ import annotations
@@ -42,6 +45,12 @@ DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 INFO_PATH = "meta/info.json"
+STATS_PATH = "meta/stats.json"
+TASKS_PATH = "meta/tasks.parquet"
+DEFAULT_QUANTILES = [0.01, 0.10, 0.50, 0.90, 0.99]
+"""The quantiles of LeRobot's statistics (``lerobot.datasets.compute_stats.DEFAULT_QUANTILES``)."""
+LANGUAGE_COLUMNS = ("language_persistent", "language_events")
+"""LeRobot's language columns (``lerobot.datasets.language``): their HF features are LeRobot's own."""
 
 
 class DatasetError(ValueError):
@@ -304,7 +313,8 @@ def read_dataset(root: str | Path) -> SourceDataset:
     version = detect_version(root)
     reader = _read_v30 if version == V30 else _read_v21
     try:
-        src = reader(root)
+        with _reading_pool():
+            src = reader(root)
         check_structure(src)
     except (DatasetError, KeyboardInterrupt):
         raise
@@ -314,6 +324,24 @@ def read_dataset(root: str | Path) -> SourceDataset:
             "data/ files (--debug shows where it failed)"
         ) from err
     return src
+
+
+# not in LeRobot: its reads go through datasets' arrow cache, on disk
+@contextmanager
+def _reading_pool() -> Iterator[None]:
+    """Decode parquet with the system allocator, and hand its freed pages back after.
+
+    Arrow's default allocator (mimalloc) keeps the freed decode buffers of a large read resident: reading
+    1M frames of 14-D state and action (146 MB of columns) left ~350 MB resident with it and ~290 MB with
+    the system allocator after ``release_unused``. The tables stay valid after the default pool is restored
+    (every buffer keeps its own pool)."""
+    previous, pool = pa.default_memory_pool(), pa.system_memory_pool()
+    pa.set_memory_pool(pool)
+    try:
+        yield
+    finally:
+        pa.set_memory_pool(previous)
+        pool.release_unused()
 
 
 _V30_DATA_FILE = re.compile(r"data/chunk-\d+/file-\d+\.parquet")
@@ -646,8 +674,6 @@ def _read_v21(root: Path) -> SourceDataset:
         )
     )
     if ep_stats:
-        from lerobot.datasets.compute_stats import aggregate_stats
-
         try:
             stats = aggregate_stats([ep_stats[i] for i in sorted(ep_stats)])
         except (ValueError, TypeError, KeyError, IndexError) as err:
@@ -809,8 +835,6 @@ def _episode_stat_blocks(batch: np.ndarray) -> list[dict] | None:
     """``RunningQuantileStats().update(x)`` then ``get_statistics()`` (LeRobot 0.6) for each episode x of an
     (episodes, frames >= 2, dims) block; None if a quantile's bin could not be placed exactly.
     """
-    from lerobot.datasets.compute_stats import DEFAULT_QUANTILES
-
     count = batch.shape[1]
     mean = np.mean(batch, axis=1)  # per episode: the same arithmetic as np.mean(x, axis=0)
     mean_sq = np.mean(batch**2, axis=1)
@@ -859,6 +883,136 @@ def _episode_stat_blocks(batch: np.ndarray) -> list[dict] | None:
     ]
 
 
+# hand-written: lerobot.datasets.compute_stats imports torch; the same checks and floats (a test pins them)
+def aggregate_stats(stats_list: list[dict[str, dict]]) -> dict[str, dict[str, np.ndarray]]:
+    """LeRobot's ``aggregate_stats``: per feature, the count-weighted mean, the parallel-algorithm std, the
+    min, max and total count, and each ``qNN`` quantile weighted by count.
+
+    The same ValueError as LeRobot's for a statistic that is not a numpy array of the right shape; features
+    in order of first appearance (LeRobot's follow a set's order).
+    """
+    for stats in stats_list:
+        for feature_key, feature_stats in stats.items():
+            for stat_key, stat_value in feature_stats.items():
+                _check_stat_value(stat_value, stat_key, feature_key)
+    data_keys = dict.fromkeys(key for stats in stats_list for key in stats)
+    return {
+        key: _aggregate_feature_stats([stats[key] for stats in stats_list if key in stats])
+        for key in data_keys
+    }
+
+
+def _check_stat_value(value: Any, key: str, feature_key: str) -> None:
+    """LeRobot's ``_validate_stat_value`` (same conditions, same messages)."""
+    if not isinstance(value, np.ndarray):
+        raise ValueError(
+            f"Stats must be composed of numpy array, but key '{key}' of feature '{feature_key}' "
+            f"is of type '{type(value)}' instead."
+        )
+    if value.ndim == 0:
+        raise ValueError("Number of dimensions must be at least 1, and is 0 instead.")
+    if key == "count" and value.shape != (1,):
+        raise ValueError(f"Shape of 'count' must be (1), but is {value.shape} instead.")
+    if "image" in feature_key and key != "count" and value.shape not in ((3, 1, 1), (1, 1, 1)):
+        raise ValueError(
+            f"Shape of quantile '{key}' must be (3,1,1) or (1,1,1) but is {value.shape} instead."
+        )
+
+
+def _aggregate_feature_stats(stats_ft_list: list[dict]) -> dict[str, np.ndarray]:
+    """LeRobot's ``aggregate_feature_stats``: the same numpy operations in the same order."""
+    means = np.stack([s["mean"] for s in stats_ft_list])
+    variances = np.stack([s["std"] ** 2 for s in stats_ft_list])
+    counts = np.stack([s["count"] for s in stats_ft_list])
+    total_count = counts.sum(axis=0)
+    while counts.ndim < means.ndim:
+        counts = np.expand_dims(counts, axis=-1)
+    total_mean = (means * counts).sum(axis=0) / total_count
+    delta_means = means - total_mean
+    total_variance = ((variances + delta_means**2) * counts).sum(axis=0) / total_count
+    aggregated = {
+        "min": np.min(np.stack([s["min"] for s in stats_ft_list]), axis=0),
+        "max": np.max(np.stack([s["max"] for s in stats_ft_list]), axis=0),
+        "mean": total_mean,
+        "std": np.sqrt(total_variance),
+        "count": total_count,
+    }
+    if stats_ft_list:
+        for q_key in [k for k in stats_ft_list[0] if k.startswith("q") and k[1:].isdigit()]:
+            if all(q_key in s for s in stats_ft_list):
+                quantile_values = np.stack([s[q_key] for s in stats_ft_list])
+                aggregated[q_key] = (quantile_values * counts).sum(axis=0) / total_count
+    return aggregated
+
+
+_HF_DTYPES = frozenset(
+    ["bool", "string", "float16", "float32", "float64"]
+    + [f"{sign}int{bits}" for sign in ("", "u") for bits in (8, 16, 32, 64)]
+)
+"""dtypes that ``datasets.Value`` keeps as they are (it renames "float" and "double", refuses others)."""
+
+
+# hand-written: feature_utils imports torch and datasets; LeRobot's function for anything not covered
+def hf_features(features: dict[str, dict]) -> dict[str, dict]:
+    """``get_hf_features_from_features(features).to_dict()`` (LeRobot 0.6.1, datasets 4): the HF ``datasets``
+    features that LeRobot stores as JSON in a data file's ``huggingface`` schema metadata.
+
+    Written out for videos (none), images, scalars (shape ``(1,)``), vectors and 2-D..5-D arrays of the
+    plain dtypes; any other feature (LeRobot's language columns, other dtypes or shapes) makes this call
+    LeRobot's function (lazily: it imports torch).
+    """
+    out: dict[str, dict] = {}
+    for key, ft in features.items():
+        if key in LANGUAGE_COLUMNS:
+            break
+        dtype = ft["dtype"]
+        if dtype == "video":
+            continue
+        if dtype == "image":
+            out[key] = {"_type": "Image"}
+            continue
+        shape = ft["shape"]
+        if not isinstance(dtype, str) or dtype not in _HF_DTYPES:
+            break
+        if not all(type(n) is int and n > 0 for n in shape):
+            break
+        if shape == (1,):  # as LeRobot compares it: a list [1] is a List of length 1
+            out[key] = {"dtype": dtype, "_type": "Value"}
+        elif len(shape) == 1:
+            out[key] = {"feature": {"dtype": dtype, "_type": "Value"}, "length": shape[0], "_type": "List"}
+        elif 2 <= len(shape) <= 5:
+            out[key] = {"shape": tuple(shape), "dtype": dtype, "_type": f"Array{len(shape)}D"}
+        else:
+            break
+    else:
+        return out
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
+
+    return get_hf_features_from_features(features).to_dict()
+
+
+# hand-written: lerobot.datasets.io_utils imports torch; its writer copied (a test compares the bytes)
+def write_table_one_row_group_per_episode(table: pa.Table, path: Path) -> None:
+    """LeRobot's ``write_table_one_row_group_per_episode``: ``table`` (contiguous ``episode_index``) with
+    one parquet row group per episode, snappy, dictionary encoding."""
+    episode_index = table.column("episode_index").to_numpy(zero_copy_only=False)
+    starts = np.concatenate(([0], np.nonzero(np.diff(episode_index))[0] + 1))
+    writer = pq.ParquetWriter(str(path), table.schema, compression="snappy", use_dictionary=True)
+    try:
+        for start, stop in zip(starts, np.append(starts[1:], len(episode_index)), strict=True):
+            writer.write_table(table.slice(start, stop - start))  # one episode -> one row group
+    finally:
+        writer.close()
+
+
+# hand-written: lerobot.utils.io_utils imports torch; the same json.dump arguments (a test compares the bytes)
+def write_json(data: Any, fpath: Path) -> None:
+    """LeRobot's ``write_json``: parent folders created, 4-space indent, UTF-8 text (not ASCII escapes)."""
+    fpath.parent.mkdir(exist_ok=True, parents=True)
+    with open(fpath, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=4, ensure_ascii=False)
+
+
 def write_curated(
     src: SourceDataset,
     tmp: Path,
@@ -878,12 +1032,6 @@ def write_curated(
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from datasets import Features
-    from lerobot.datasets.compute_stats import aggregate_stats
-    from lerobot.datasets.feature_utils import get_hf_features_from_features
-    from lerobot.datasets.io_utils import write_table_one_row_group_per_episode
-    from lerobot.datasets.utils import DEFAULT_TASKS_PATH, INFO_PATH, STATS_PATH
-    from lerobot.utils.io_utils import write_json
     from tqdm import tqdm
 
     info = copy.deepcopy(src.info)
@@ -901,11 +1049,9 @@ def write_curated(
         else:
             table = table.append_column(name, arr)
 
-    hf_features = get_hf_features_from_features(
-        {k: {**ft, "shape": tuple(ft["shape"])} for k, ft in info["features"].items()}
-    )
-    hf_features = Features({k: v for k, v in hf_features.items() if k in table.column_names})
-    schema_meta = {b"huggingface": json.dumps({"info": {"features": hf_features.to_dict()}}).encode()}
+    hf = hf_features({k: {**ft, "shape": tuple(ft["shape"])} for k, ft in info["features"].items()})
+    hf = {k: v for k, v in hf.items() if k in table.column_names}
+    schema_meta = {b"huggingface": json.dumps({"info": {"features": hf}}).encode()}
 
     def write_file(f: DataFile) -> None:
         part = table.slice(f.start, f.stop - f.start).replace_schema_metadata(schema_meta)
@@ -950,7 +1096,7 @@ def write_curated(
     write_json(info, tmp / INFO_PATH)  # not write_info: DatasetInfo drops IN's unknown keys and reorders them
     write_json(_serialize(stats), tmp / STATS_PATH)
     # hand-written: write_tasks re-encodes through pandas (IN's types can change: large_string -> string)
-    pq.write_table(src.tasks, tmp / DEFAULT_TASKS_PATH)
+    pq.write_table(src.tasks, tmp / TASKS_PATH)
     # hand-written: write_episodes writes only meta/episodes/chunk-000/file-000; OUT keeps IN's episode files
     ep_chunk = episodes.column("meta/episodes/chunk_index").to_numpy()
     ep_file = episodes.column("meta/episodes/file_index").to_numpy()

@@ -3,7 +3,32 @@
 from __future__ import annotations
 
 import numpy as np
-from sklearn.metrics import roc_auc_score
+
+
+# hand-written: importing sklearn.metrics takes ~1.3 s; the same AUROC (a test compares it with roc_auc_score)
+def auroc(truth: np.ndarray, score: np.ndarray) -> float:
+    """Area under the ROC curve of ``score`` for the binary labels ``truth`` (``roc_auc_score``'s value).
+
+    The Mann-Whitney U statistic over ``n_pos * n_neg``: the fraction of (positive, negative) pairs that the
+    score orders correctly, a tie counting one half (average ranks), in exact integer arithmetic. NaN for a
+    single class (``roc_auc_score`` warns and returns NaN); a ValueError for a non-finite score (as its).
+    """
+    truth = np.asarray(truth).ravel().astype(bool)
+    score = np.asarray(score, dtype=np.float64).ravel()
+    if truth.shape != score.shape:
+        raise ValueError(f"truth has {truth.size} values but score has {score.size}")
+    if not np.isfinite(score).all():
+        raise ValueError("score contains NaN or infinity")
+    n_pos = int(truth.sum())
+    n_neg = truth.size - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    _, inverse = np.unique(score, return_inverse=True)
+    neg = np.bincount(inverse[~truth], minlength=inverse.max() + 1).astype(np.int64)
+    pos = np.bincount(inverse[truth], minlength=neg.size).astype(np.int64)
+    neg_below = np.cumsum(neg) - neg  # negatives scored strictly lower than each distinct score
+    twice_u = int(np.sum(pos * (2 * neg_below + neg)))  # 2U: a tied pair counts 1 of 2
+    return twice_u / (2 * n_pos * n_neg)
 
 
 def detection_metrics(weight: np.ndarray, corrupted: np.ndarray, threshold: float = 0.5) -> dict[str, float]:
@@ -21,9 +46,9 @@ def detection_metrics(weight: np.ndarray, corrupted: np.ndarray, threshold: floa
     precision = tp / flagged.sum() if flagged.any() else float("nan")
     recall = tp / truth.sum() if truth.any() else float("nan")
     both_classes = 0 < truth.sum() < truth.size
-    auroc = float(roc_auc_score(truth, 1.0 - weight)) if both_classes else float("nan")
+    area = auroc(truth, 1.0 - weight) if both_classes else float("nan")
     return {
-        "auroc": auroc,
+        "auroc": area,
         "precision": float(precision),
         "recall": float(recall),
         "threshold": float(threshold),

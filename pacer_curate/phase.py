@@ -19,6 +19,8 @@ that each episode is one contiguous run. See docs/phase.md.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from pacer_curate.config import PhaseConfig, PhaseNorm
@@ -29,6 +31,8 @@ DTW_CHUNK_ELEMENTS = 4_000_000
 """Cost entries (demos x frames x reference frames) aligned at once: bounds the aligned phase's memory."""
 EARLY_STOP_EVERY, EARLY_STOP_PAIRS = 25, 4096
 """With --phase-early-stop: check the held-out pair loss every this many Adam steps, on this many pairs."""
+SCORER_STREAM = 1
+"""Second entry of the seed sequence [seed, SCORER_STREAM] that initialises g_psi (the pairs use seed)."""
 SCORE_ROWS = 8192
 """Frames scored per forward pass of g_psi: 2-3x faster than one batch and without the (N, hidden)
 activations of all frames at once (1M x 64 float32 = 256 MB per layer). The same floats as one batch as
@@ -98,13 +102,14 @@ def ranking_scores(
     """Train the scorer g_psi with the pairwise logistic ranking loss and return g_psi(x) of every frame.
 
     L_rank = mean over sampled pairs t > t' of log(1 + exp(m - (g(x_t) - g(x_t')))) (Sec. 3.2), on states
-    standardised per dimension; Adam; everything seeded. With ``config.early_stop`` > 0 (not in the paper)
-    training stops once the 0-1 loss on held-out pairs (the share ranked against time; the pairs are drawn
-    after the training pairs, so these are unchanged) falls by less than ``early_stop`` over
-    ``EARLY_STOP_EVERY`` steps: the steps run are then a prefix of the full run. (The logistic loss itself
-    keeps falling as g_psi grows, so it is no stopping signal.)
+    standardised per dimension; Adam; everything seeded. g_psi is a float32 MLP in numpy (:class:`Scorer`),
+    trained on one BLAS thread, so the scores do not depend on the machine's core count. With
+    ``config.early_stop`` > 0 (not in the paper) training stops once the 0-1 loss on held-out pairs (the
+    share ranked against time; the pairs are drawn after the training pairs, so these are unchanged) falls
+    by less than ``early_stop`` over ``EARLY_STOP_EVERY`` steps: the steps run are then a prefix of the full
+    run. (The logistic loss itself keeps falling as g_psi grows, so it is no stopping signal.)
     """
-    import torch  # lazy: only the learned phase needs torch
+    from threadpoolctl import threadpool_limits  # a dependency of scikit-learn
     from tqdm.auto import tqdm
 
     x = np.asarray(state, dtype=np.float32)
@@ -113,90 +118,131 @@ def ranking_scores(
     rng = np.random.default_rng(seed)
     early, late = sample_pairs(episode, config.steps * config.pairs_per_step, rng)
     held = sample_pairs(episode, EARLY_STOP_PAIRS, rng) if config.early_stop > 0 else None
-
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        scorer = torch.nn.Sequential(
-            torch.nn.Linear(x.shape[1], config.hidden),
-            torch.nn.SiLU(),
-            torch.nn.Linear(config.hidden, config.hidden),
-            torch.nn.SiLU(),
-            torch.nn.Linear(config.hidden, 1),
-        )
-    adam = _Adam(list(scorer.parameters()), lr=config.lr)
-    xt = torch.from_numpy(x)
-    e_all = torch.from_numpy(early).view(config.steps, -1)
-    l_all = torch.from_numpy(late).view(config.steps, -1)
-    if held is not None:
-        held_rows = torch.from_numpy(np.concatenate([held[1], held[0]]))
+    scorer = Scorer.init(x.shape[1], config.hidden, seed)
+    adam = Adam(scorer.params, lr=config.lr)
+    e_all, l_all = early.reshape(config.steps, -1), late.reshape(config.steps, -1)
+    held_rows = np.concatenate([held[1], held[0]]) if held is not None else None
     previous = np.inf
-    threads, flushing = torch.get_num_threads(), _flushes_subnormals(torch)
-    try:
-        # a tiny MLP: threads only add overhead, and results stay thread-count independent
-        torch.set_num_threads(1)
-        # Well-ranked pairs put softplus deep in its tail, whose gradients are subnormal floats, ~3x slower
-        # on a CPU. Flushing them to zero changes no weight (a subnormal step is ~1e-33 of a weight).
-        torch.set_flush_denormal(True)
+    with threadpool_limits(limits=1):  # a tiny MLP: threads only add overhead
         for step in tqdm(range(config.steps), desc="phase (ranking loss)", disable=not progress, leave=False):
-            g = scorer(xt[torch.cat([l_all[step], e_all[step]])]).squeeze(-1)
-            g_late, g_early = g.chunk(2)
-            loss = torch.nn.functional.softplus(config.margin - (g_late - g_early)).mean()
-            adam.zero_grad()
-            loss.backward()
-            adam.step()
-            if held is not None and (step + 1) % EARLY_STOP_EVERY == 0:
-                with torch.no_grad():
-                    h_late, h_early = scorer(xt[held_rows]).squeeze(-1).chunk(2)
-                    misordered = float((h_late <= h_early).double().mean())
+            rows = np.concatenate([l_all[step], e_all[step]])
+            batch = x[rows]
+            g = scorer.forward(batch)
+            g_late, g_early = g[: len(rows) // 2], g[len(rows) // 2 :]
+            # d/d(diff) of mean softplus(m - diff) is -sigmoid(m - diff) / pairs
+            d_diff = np.float32(config.margin) - (g_late - g_early)
+            d_diff = -_sigmoid(d_diff, d_diff) / np.float32(len(d_diff))
+            adam.step(scorer.backward(batch, np.concatenate([d_diff, -d_diff])))
+            if held_rows is not None and (step + 1) % EARLY_STOP_EVERY == 0:
+                h = scorer.forward(x[held_rows])
+                misordered = float(np.mean(h[: len(h) // 2] <= h[len(h) // 2 :]))
                 if previous - misordered < config.early_stop:
                     break
                 previous = misordered
-        with torch.no_grad():
-            blocks = [scorer(xt[i : i + SCORE_ROWS]).squeeze(-1) for i in range(0, len(xt), SCORE_ROWS)]
-            score = torch.cat(blocks).double().numpy()
-    finally:
-        torch.set_num_threads(threads)
-        torch.set_flush_denormal(flushing)  # as the caller had it (numpy in this thread shares the mode)
-    return score
+        blocks = [scorer.forward(x[i : i + SCORE_ROWS]) for i in range(0, len(x), SCORE_ROWS)]
+    return np.concatenate(blocks).astype(np.float64) if blocks else np.zeros(0)
 
 
-def _flushes_subnormals(torch) -> bool:
-    """Whether this thread flushes subnormal floats to zero (torch can set the mode but not read it)."""
-    return float(torch.tensor([1e-40], dtype=torch.float32).mul(1.0)) == 0.0
+def _sigmoid(h: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """1 / (1 + exp(-h)) into ``out``, as 0.5 (1 + tanh(h / 2)): no overflow, and exactly 0 deep in the lower
+    tail, where the exp form gives subnormal floats (slow on a CPU, and they would carry on into the
+    gradients)."""
+    np.multiply(h, np.float32(0.5), out=out)
+    np.tanh(out, out=out)
+    out += np.float32(1.0)
+    out *= np.float32(0.5)
+    return out
 
 
-class _Adam:
-    """Adam (Kingma & Ba) with torch's defaults, the same floats as ``torch.optim.Adam`` on CPU.
+@dataclass
+class Scorer:
+    """g_psi: Linear(d, hidden), SiLU, Linear(hidden, hidden), SiLU, Linear(hidden, 1), float32, with the
+    forward and backward passes written out (a five-tensor network needs no autograd engine, and torch costs
+    ~450 MB and seconds of import). ``params`` = [W1, b1, W2, b2, W3, b3], each W as (out, in).
+    ``tests/engine/test_phase_methods.py`` checks the gradients against torch's autograd.
 
-    It is the arithmetic of torch's single-tensor CPU path, step for step: ``torch.optim`` imports
-    ``torch._dynamo`` on first use, which costs 1-4 s of start-up (more without a bytecode cache) for a
-    five-tensor optimiser. ``tests/engine/test_performance.py`` checks it against ``torch.optim.Adam``.
-    """
+    The passes write into (rows, hidden) buffers kept between calls of the same batch size: allocating
+    fresh 1 MB arrays at every step costs more than the arithmetic (the allocator returns them to the
+    system and page-faults them back)."""
 
-    def __init__(self, params: list, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
-        import torch
+    params: list[np.ndarray]
+    _work: dict[int, list[np.ndarray]] = field(default_factory=dict, repr=False)
 
+    @classmethod
+    def init(cls, dims: int, hidden: int, seed: int) -> Scorer:
+        """torch.nn.Linear's default initialisation: weights and biases U(-1/sqrt(fan_in), 1/sqrt(fan_in)),
+        drawn from their own stream of ``seed`` (the training pairs keep theirs)."""
+        rng = np.random.default_rng([seed, SCORER_STREAM])
+        params = []
+        for fan_in, fan_out in ((dims, hidden), (hidden, hidden), (hidden, 1)):
+            bound = 1.0 / np.sqrt(fan_in)
+            params.append(rng.uniform(-bound, bound, (fan_out, fan_in)).astype(np.float32))
+            params.append(rng.uniform(-bound, bound, fan_out).astype(np.float32))
+        return cls(params)
+
+    def _buffers(self, rows: int) -> list[np.ndarray]:
+        """Eight (rows, hidden) float32 buffers: h1, s1, a1, h2, s2, a2 of the forward pass, dh1, dh2."""
+        if rows not in self._work:
+            hidden = self.params[1].size
+            self._work[rows] = [np.empty((rows, hidden), dtype=np.float32) for _ in range(8)]
+        return self._work[rows]
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """g_psi(x), (rows,) float32, for float32 rows ``x``; :meth:`backward` reads this call's buffers."""
+        w1, b1, w2, b2, w3, b3 = self.params
+        h1, s1, a1, h2, s2, a2, _, _ = self._buffers(len(x))
+        np.matmul(x, w1.T, out=h1)
+        h1 += b1
+        np.multiply(h1, _sigmoid(h1, s1), out=a1)  # SiLU
+        np.matmul(a1, w2.T, out=h2)
+        h2 += b2
+        np.multiply(h2, _sigmoid(h2, s2), out=a2)
+        return a2 @ w3[0] + b3[0]
+
+    def backward(self, x: np.ndarray, dg: np.ndarray) -> list[np.ndarray]:
+        """Gradients of sum(dg * g_psi(x)) over ``params``, after :meth:`forward` of the same ``x``.
+
+        silu'(h) = s (1 + h (1 - s)) with s = sigmoid(h)."""
+        _, _, w2, _, w3, _ = self.params
+        h1, s1, a1, h2, s2, a2, dh1, dh2 = self._buffers(len(x))
+        one = np.float32(1.0)
+        for h, s, dh in ((h2, s2, dh2), (h1, s1, dh1)):  # dh = silu'(h), in place
+            np.subtract(one, s, out=dh)
+            dh *= h
+            dh += one
+            dh *= s
+        dh2 *= np.multiply.outer(dg, w3[0])
+        dh1 *= dh2 @ w2
+        grads = [dh1.T @ x, dh1.sum(axis=0), dh2.T @ a1, dh2.sum(axis=0), (dg @ a2)[None, :]]
+        return [*grads, dg.sum(keepdims=True)]
+
+
+class Adam:
+    """Adam (Kingma & Ba) with torch's defaults (betas 0.9, 0.999, eps 1e-8, no weight decay), in place on
+    float32 arrays: the update of ``torch.optim.Adam`` up to float32 rounding (torch's kernels fuse some
+    operations; ``tests/engine/test_phase_methods.py`` compares the two)."""
+
+    def __init__(
+        self,
+        params: list[np.ndarray],
+        lr: float,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ):
         self.params, self.lr, self.betas, self.eps, self.steps = params, lr, betas, eps, 0
-        self.m = [torch.zeros_like(p) for p in params]
-        self.v = [torch.zeros_like(p) for p in params]
+        self.m = [np.zeros_like(p) for p in params]
+        self.v = [np.zeros_like(p) for p in params]
 
-    def zero_grad(self) -> None:
-        for p in self.params:
-            p.grad = None
-
-    def step(self) -> None:
-        import torch
-
+    def step(self, grads: list[np.ndarray]) -> None:
         beta1, beta2 = self.betas
         self.steps += 1
-        step_size = self.lr / (1 - beta1**self.steps)
-        correction2_sqrt = (1 - beta2**self.steps) ** 0.5
-        with torch.no_grad():
-            for p, m, v in zip(self.params, self.m, self.v, strict=True):
-                g = p.grad
-                m.lerp_(g, 1 - beta1)
-                v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                p.addcdiv_(m, (v.sqrt() / correction2_sqrt).add_(self.eps), value=-step_size)
+        step_size = np.float32(self.lr / (1 - beta1**self.steps))
+        correction2_sqrt = np.float32((1 - beta2**self.steps) ** 0.5)
+        for p, m, v, g in zip(self.params, self.m, self.v, grads, strict=True):
+            m += (g - m) * np.float32(1 - beta1)
+            v *= np.float32(beta2)
+            v += np.float32(1 - beta2) * g * g
+            p -= step_size * m / (np.sqrt(v) / correction2_sqrt + np.float32(self.eps))
 
 
 def learned_phase(

@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from pacer_curate.dataset_io import DataFile, DatasetError, SourceDataset
+from pacer_curate.dataset_io import DataFile, DatasetError, SourceDataset, aggregate_stats
 
 VideoMode = Literal["auto", "keep", "copy", "drop", "complete"]
 VIDEO_MODES: tuple[str, ...] = VideoMode.__args__  # type: ignore[attr-defined]
@@ -134,8 +134,6 @@ def drop_cameras(src: SourceDataset) -> SourceDataset:
 
 def select_episodes(src: SourceDataset, keep: np.ndarray) -> SourceDataset:
     """Only the episodes ``keep``, re-indexed 0..E-1 (``index`` 0..N-1), with stats re-aggregated."""
-    from lerobot.datasets.compute_stats import aggregate_stats
-
     old_ids = src.episodes.column("episode_index").to_numpy(zero_copy_only=False)
     keep_rows = np.isin(old_ids, keep)
     new_id = {int(old): new for new, old in enumerate(old_ids[keep_rows])}

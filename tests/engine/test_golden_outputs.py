@@ -3,6 +3,10 @@
 The hashes were recorded before the redesign (issue 15) with the code of commit 13950b3. A change that is
 *meant* to alter the outputs (a new default, a new statistic) must add a new preset or update these hashes
 in the same commit, saying why.
+
+Re-recorded since: the two learned-phase hashes (``learned`` and the embedded demo), when the learned phase
+moved from torch to a numpy MLP (issue 12: a curation process imports no torch; other floats, the same
+loss, optimiser and seed handling). Every time-phase and default hash is unchanged.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ ENGINE_CASES = {
     "learned": (
         dict(bins=16),
         dict(method="learned", normalise="global", steps=40, pairs_per_step=256),
-        "3b1634d7676b57f4",
+        "9aa63cca17c6f211",
     ),
 }
 
@@ -56,7 +60,7 @@ def test_engine_outputs_match_the_pinned_hash(case: str) -> None:
     top, phase, expected = ENGINE_CASES[case]
     d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
     cfg = CurationConfig.from_preset("paper", **top, phase=phase)  # the paper's math, pinned
-    assert cfg.phase == PhaseConfig(**{**dict(method="learned", normalise="global"), **phase})
+    assert cfg.phase == PhaseConfig(**{**dict(method="learned", normalise="global", early_stop=0.0), **phase})
     r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
     assert digest(r.phase, r.weight, r.target) == expected
 
@@ -84,4 +88,4 @@ def test_embedded_demo_curated_columns_match_the_pinned_hash(tmp_path) -> None:
         np.asarray(table.column(c).to_pylist(), dtype=np.float32)
         for c in ("pacer.phase", "pacer.weight", "pacer.action")
     ]
-    assert digest(*columns) == "d65fdbd888bc982b"
+    assert digest(*columns) == "2c263d1914d12447"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -41,6 +42,88 @@ def test_quick_benchmark_end_to_end(tmp_path):
     text = _bench(tmp_path)
     assert "## End to end" in text
     assert sum(line.startswith("| paper | 800 |") for line in text.splitlines()) == 2  # arrays and e2e
+
+
+IMPORT_CHECK = """
+import sys, tempfile
+from pathlib import Path
+import benchmarks.scale as s
+
+s._imports(False, sys.argv[1])
+assert not [m for m in s.NOT_IMPORTED if m in sys.modules], [m for m in s.NOT_IMPORTED if m in sys.modules]
+assert all(m in sys.modules for m in s.CURATION_MODULES)
+import pacer_curate
+from pacer_curate.config import CurationConfig
+
+with tempfile.TemporaryDirectory() as tmp:
+    s.write_dataset(Path(tmp) / "in", s.make_arrays(40, 60, 4))
+    before = set(sys.modules)
+    cfg = CurationConfig.from_preset(sys.argv[1])
+    pacer_curate.curate_dataset(Path(tmp) / "in", Path(tmp) / "out", cfg, jobs=1)
+lazy = ("pacer_curate", "scipy", "tqdm", "threadpoolctl")
+late = sorted(m for m in set(sys.modules) - before if m.startswith(lazy))
+assert not late, late[:20]  # the curation imported nothing of these that _imports had not
+assert not [m for m in s.NOT_IMPORTED if m in sys.modules]
+print("OK")
+"""
+
+
+@pytest.mark.parametrize("config", ["default", "paper"])
+def test_benchmark_imports_what_a_curation_imports_and_nothing_more(config):
+    """The benchmark's import floor (``rss_imports_mb``) is a curation's: no torch, LeRobot, datasets or
+    sklearn.metrics, and the curation then imports none of the engine's lazy modules inside a stage."""
+    proc = subprocess.run(
+        [sys.executable, "-c", IMPORT_CHECK, config],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
+    )
+    assert proc.returncode == 0 and "OK" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_traced_stage_functions_exist():
+    import importlib
+
+    from benchmarks.scale import TRACED
+
+    for module, names in TRACED.items():
+        missing = [n for n in names if not hasattr(importlib.import_module(module), n)]
+        assert not missing, (module, missing)
+
+
+def test_startup_table_and_the_small_target_are_judged_on_a_fresh_process():
+    from benchmarks.scale import Case, _curation_name, render
+
+    startup = {
+        "`pacer-curate --help`": {"uncached": 0.5, "cached": 0.2},
+        _curation_name("default"): {"uncached": 5.5, "cached": 3.5},
+        _curation_name("paper"): {"uncached": 6.0, "cached": 4.5},
+    }
+    e2e = dict(timings={}, total=1.0, rss_mb=300.0, rss_imports_mb=120.0, imports=2.0, memory=[])
+    dataset = dict(demos=200, frames=180, dims=14)
+    results = [
+        (Case("startup", 0, 0, 0), dict(startup=startup, best_of=3, dataset=dataset, total=0.0, timings={})),
+        (Case("e2e", 200, 180, 14, config="default"), e2e),
+        (Case("e2e", 1000, 1000, 14, config="default"), {**e2e, "total": 30.0}),
+    ]
+    lines = render(results, "python -m benchmarks.scale", "a box", quick=False).splitlines()
+    assert "| `pacer-curate IN OUT --overwrite --quiet` (36,000 frames, 14-D) | 5.50 | 3.50 |" in lines
+    assert (
+        "| `pacer-curate IN OUT --overwrite --quiet --preset paper` (36,000 frames, 14-D) | 6.00 | 4.50 |"
+        in lines
+    )
+    small = {line.split("`")[1]: line for line in lines if line.startswith("- 36,000 frames")}
+    assert sorted(small) == ["default", "paper"]
+    assert "**met** (3.5 s with a bytecode cache, 5.5 s without one" in small["default"]
+    assert "the `curate_dataset` call alone: 1.0 s" in small["default"]  # context, not the judged time
+    assert "**not met** (4.5 s with a bytecode cache" in small["paper"]
+    big = next(line for line in lines if line.startswith("- 1,000,000 frames (1000 demos"))
+    assert "**met** for the `curate_dataset` call (30.0 s)" in big and "32.0 s in all" in big
+    assert "In this run the floor, Python included, is 120 MB (`default`, 1,000,000 frames)." in "\n".join(
+        lines
+    )
 
 
 def test_naive_reference_is_the_per_demo_loop():
@@ -149,47 +232,3 @@ def test_phase_scores_frames_in_blocks_with_the_floats_of_one_batch(monkeypatch,
     for rows in (256, 1024):  # not divisors of 3000: a short last block, as at any N
         monkeypatch.setattr(phase, "SCORE_ROWS", rows)
         assert np.array_equal(phase.ranking_scores(state, episode, config, seed=3), one_batch)
-
-
-def _trained_scores(rng) -> tuple[np.ndarray, np.ndarray, object]:
-    from pacer_curate.config import PhaseConfig
-
-    state = rng.normal(size=(2000, 4)).cumsum(axis=0)  # a long drift: scores grow and saturate the loss
-    episode = np.repeat(np.arange(8), 250)
-    return state, episode, PhaseConfig(steps=150, pairs_per_step=256)
-
-
-def test_phase_adam_gives_the_floats_of_torch_optim_adam(monkeypatch, rng):
-    import torch
-
-    from pacer_curate import phase
-
-    state, episode, config = _trained_scores(rng)
-    ours = phase.ranking_scores(state, episode, config, seed=1)
-
-    class TorchAdam(torch.optim.Adam):
-        def __init__(self, params, lr):
-            super().__init__(params, lr=lr)
-
-    monkeypatch.setattr(phase, "_Adam", TorchAdam)
-    assert np.array_equal(phase.ranking_scores(state, episode, config, seed=1), ours)
-
-
-def test_flushing_subnormals_changes_no_phase_score_and_is_undone(monkeypatch, rng):
-    import torch
-
-    from pacer_curate import phase
-
-    state, episode, config = _trained_scores(rng)
-    flushed = phase.ranking_scores(state, episode, config, seed=2)
-    tiny = np.array([1e-310])
-    assert (tiny * 0.5)[0] > 0.0  # subnormal arithmetic is back for numpy in this thread
-    torch.set_flush_denormal(True)  # a caller that flushes keeps flushing
-    try:
-        phase.ranking_scores(state, episode, config, seed=2)
-        assert (tiny * 0.5)[0] == 0.0
-    finally:
-        torch.set_flush_denormal(False)
-    assert (tiny * 0.5)[0] > 0.0
-    monkeypatch.setattr(torch, "set_flush_denormal", lambda on: True)
-    assert np.array_equal(phase.ranking_scores(state, episode, config, seed=2), flushed)

@@ -186,7 +186,7 @@ def test_early_stopping_runs_fewer_ranking_steps_and_keeps_a_monotone_phase():
     demos = make_demos(n_demos=5, dim=2, frames=(60, 80), segments_per_demo=(0, 0), seed=2)
     args = (demos.state, demos.episode_index)
     full, _ = estimate_phase_report(
-        *args, PhaseConfig(method="learned", steps=200, pairs_per_step=256), 0, 16
+        *args, PhaseConfig(method="learned", steps=200, pairs_per_step=256, early_stop=0.0), 0, 16
     )
     early_cfg = PhaseConfig(
         method="learned", steps=200, pairs_per_step=256, early_stop=1.0
@@ -198,3 +198,80 @@ def test_early_stopping_runs_fewer_ranking_steps_and_keeps_a_monotone_phase():
         PhaseConfig(early_stop=-0.1)
     with pytest.raises(ValueError, match="--phase-method"):
         PhaseConfig(method="dtw")
+
+
+# ------------------------------------------------------------------------------ the learned phase's MLP
+
+
+def test_scorer_forward_and_gradients_are_torchs_autograd(rng):
+    torch = pytest.importorskip("torch")
+    from pacer_curate.phase import Scorer
+
+    scorer = Scorer.init(5, 16, seed=3)
+    x = rng.normal(size=(64, 5)).astype(np.float32)
+    dg = rng.normal(size=64).astype(np.float32)
+    g = scorer.forward(x)
+    grads = scorer.backward(x, dg)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(5, 16),
+        torch.nn.SiLU(),
+        torch.nn.Linear(16, 16),
+        torch.nn.SiLU(),
+        torch.nn.Linear(16, 1),
+    )
+    with torch.no_grad():
+        for p, ours in zip(net.parameters(), scorer.params, strict=True):
+            p.copy_(torch.from_numpy(ours))
+    out = net(torch.from_numpy(x)).squeeze(-1)
+    (out * torch.from_numpy(dg)).sum().backward()
+    np.testing.assert_allclose(g, out.detach().numpy(), rtol=1e-5, atol=1e-6)
+    for p, ours in zip(net.parameters(), grads, strict=True):
+        assert ours.shape == p.shape and ours.dtype == np.float32
+        np.testing.assert_allclose(ours, p.grad.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_adam_updates_like_torch_optim_adam_to_float32_rounding(rng):
+    torch = pytest.importorskip("torch")
+    from pacer_curate.phase import Adam
+
+    params = [rng.normal(size=s).astype(np.float32) for s in ((16, 5), (16,))]
+    theirs = [torch.nn.Parameter(torch.from_numpy(p.copy())) for p in params]
+    ours, reference = Adam(params, lr=3e-3), torch.optim.Adam(theirs, lr=3e-3)
+    for _ in range(100):  # gradients over eight orders of magnitude, as the ranking loss saturates
+        grads = [(rng.normal(size=p.shape) * 10.0 ** rng.integers(-6, 2)).astype(np.float32) for p in params]
+        ours.step(grads)
+        for p, g in zip(theirs, grads, strict=True):
+            p.grad = torch.from_numpy(g.copy())
+        reference.step()
+    for p, q in zip(params, theirs, strict=True):
+        np.testing.assert_allclose(p, q.detach().numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_learned_phase_is_seeded_and_does_not_depend_on_the_blas_thread_count(rng):
+    from threadpoolctl import threadpool_limits
+
+    from pacer_curate.phase import ranking_scores
+
+    state = rng.normal(size=(3000, 6)).cumsum(axis=0)
+    episode = np.repeat(np.arange(10), 300)
+    config = PhaseConfig(steps=20, pairs_per_step=256)
+    first = ranking_scores(state, episode, config, seed=5)
+    with threadpool_limits(limits=2):
+        assert np.array_equal(ranking_scores(state, episode, config, seed=5), first)
+    assert not np.array_equal(ranking_scores(state, episode, config, seed=6), first)
+
+
+def test_the_learned_phase_imports_no_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from pacer_curate.config import PhaseConfig\n"
+        "from pacer_curate.phase import estimate_phase\n"
+        "state = np.random.default_rng(0).normal(size=(400, 3)).cumsum(axis=0)\n"
+        "estimate_phase(state, np.repeat(np.arange(4), 100), PhaseConfig(method='learned', steps=5), 0)\n"
+        "print(sorted(m for m in ('torch', 'lerobot', 'datasets') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
