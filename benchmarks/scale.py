@@ -95,8 +95,8 @@ QUICK = [
 CONFIGS = {
     "paper": "`CurationConfig.from_preset('paper')`, the paper's math: learned phase, 96 bins, z = r / MAD, "
     "the phase-only LOO anchor whose statistics `pacer_curate.trust` computes",
-    "default": "`CurationConfig()`, the project's default: phase `auto` (the learned phase, stopped early, "
-    "when its quality report is ok), 96 bins, the state-conditioned anchor of `pacer_curate.consensus` "
+    "default": "`CurationConfig()`, the project's default: phase `auto` (the learned phase when its quality "
+    "report is ok), 96 bins, the state-conditioned anchor of `pacer_curate.consensus` "
     "aligned on the nearest frames of at most 32 other demos (`align='nearest'`, `align_max_demos=32`), "
     "the demo's own pace and trend (41 frames), evidence pooled over 5 frames, centred z with a dead zone "
     "of 2",
@@ -874,10 +874,10 @@ bin per demo:
   step to step: fresh 1 MB arrays at every step cost more than the arithmetic (the allocator hands them
   back to the system and page-faults them in again). `tests/engine/test_phase_methods.py` checks the
   gradients against torch's autograd and the Adam step against `torch.optim.Adam` to float32 rounding
-  (torch only in the tests). `default` stops early (`--phase-early-stop 0.002`: once the share of held-out
-  pairs ranked against time falls by less than 0.002 over 25 steps, so the steps run are a prefix of the
-  fixed-step run); the `paper` preset pins `early_stop = 0` and runs all 400 steps, so its `phase` column
-  is the full fixed cost.
+  (torch only in the tests). Both configurations run all 400 steps: `--phase-early-stop 0.002` (a prefix
+  of the fixed-step run) stops after ~50 steps on the 36k set but gave a less monotone phase and weaker
+  detection on the Franka recipe's demos (docs/phase.md, recipes/franka_wipe/notes.md), so it stays an
+  option.
 * **The aligned consensus** (`default`'s trust stage) is most of the default's time at 1M frames: per phase
   bin, a distance product between the bin's frames and the candidate frames of at most 33 demos, then a
   projection on each matched demo's polyline and two coordinate-wise medians. The bins are independent,

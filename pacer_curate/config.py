@@ -140,10 +140,10 @@ class PhaseConfig:
     )
     lr: float = param(3e-3, "Adam learning rate of g_psi.", interval=Interval(0, 1, "right"), panel="phase")
     early_stop: float = param(
-        0.002,
+        0.0,
         "(not in the paper) Stop the ranking loss early once the share of held-out pairs ranked against "
-        "time falls by less than this over 25 steps (at most --phase-steps); 0 = off: all --phase-steps, "
-        "as the paper preset runs them.",
+        "time falls by less than this over 25 steps (e.g. 0.002: ~8x fewer steps on easy data, a slightly "
+        "less monotone phase, docs/phase.md; at most --phase-steps); 0 = off: all --phase-steps.",
         interval=Interval(0, 1),
         panel="phase",
     )
