@@ -393,8 +393,13 @@ def render_speed(rows: list[dict], machine: str) -> str:
         f"The learned phase runs at most `--phase-steps` ({full.steps}) Adam steps × "
         f"`--phase-pairs` ({full.pairs_per_step}) pairs. `--phase-early-stop TOL` (not in the paper) stops "
         "once the share of held-out pairs ranked against time falls by less than TOL over "
-        f"{phase_module.EARLY_STOP_EVERY} steps. The default TOL is {full.early_stop:g}, so it stops early; "
-        "the `paper` preset pins `early_stop=0` and runs all steps. The held-out pairs are drawn after the "
+        f"{phase_module.EARLY_STOP_EVERY} steps. "
+        + (
+            f"The default TOL is {full.early_stop:g}, so it stops early; "
+            if full.early_stop > 0
+            else "It is off by default (TOL 0: all steps), as in the `paper` preset, which pins it; "
+        )
+        + "the table shows what TOL = 0.002 saves and what it costs. The held-out pairs are drawn after the "
         "training pairs, so the steps that run are a prefix of the full run. The logistic loss itself keeps "
         "falling as g_psi grows, so it cannot serve as the stopping signal.",
         "",
