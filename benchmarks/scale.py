@@ -904,7 +904,10 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
   1 MB returns freed arrays to the system and lowered the peak, but costs a page fault per large
   allocation and made the run markedly slower; `pyarrow.jemalloc_set_decay_ms(0)` lowered the peak less.
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
-  and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks.
+  and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks. The
+  parquet files are decoded with Arrow's system allocator, whose free pages are handed back after the read
+  (`dataset_io._reading_pool`): with Arrow's default (mimalloc) the freed decode buffers of a large read
+  stayed resident.
 * **phase** (`phase.estimate_phase_report`): the learned phase scores the frames in blocks of
   `phase.SCORE_ROWS` (8192 rows; one batch of all frames would hold (N, 64) float32 activations per
   layer); `phase_quality.state_geometry` holds a standardised copy of the state, its
