@@ -397,7 +397,7 @@ def render_speed(rows: list[dict], machine: str) -> str:
         + (
             f"The default TOL is {full.early_stop:g}, so it stops early; "
             if full.early_stop > 0
-            else "It is off by default (TOL 0: all steps), as in the `paper` preset, which pins it; "
+            else "It is off by default (TOL 0: all steps), and the `paper` preset pins it at 0; "
         )
         + "the table shows what TOL = 0.002 saves and what it costs. The held-out pairs are drawn after the "
         "training pairs, so the steps that run are a prefix of the full run. The logistic loss itself keeps "
