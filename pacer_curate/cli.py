@@ -179,8 +179,9 @@ def curate_command(
         int | None,
         typer.Option(
             min=1,
-            help="Processes on this machine (Linux) for the aligned consensus (default: every usable "
-            "core; 1: this process alone). The output is the same bytes whatever the number.",
+            help="Cores on this machine (Linux) for the aligned consensus (processes) and the learned "
+            "phase (up to 2 threads); default: every usable core; 1: this process alone, one thread. The "
+            "output is the same bytes whatever the number.",
             rich_help_panel=PANELS["engine"],
         ),
     ] = None,

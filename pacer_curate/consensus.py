@@ -42,6 +42,9 @@ from pacer_curate.trust import LooStats, StatsFn, loo_statistics, pooled_statist
 
 _WINDOW_ELEMENTS = 4_000_000
 """Bound on the (frames x window x dims) block of a running median."""
+_RANK_FILTER_ELEMENTS = 50_000_000
+"""(frames x window x dims) of a running median above which SciPy's rank filter takes the inner frames:
+below it numpy's partition of each window is quicker than importing scipy.ndimage (~0.3 s)."""
 _PROJECT_QUERIES = 128
 """Queries matched on the demos' polylines at once (small blocks stay in cache)."""
 _FORK_PAIRS = 5_000_000
@@ -514,9 +517,10 @@ def window_median(
     Frames must be sorted by (episode, frame); coordinate-wise for 2-D input; an even window is widened
     by one frame (centred). NaN values are missing: the median is over the finite values of the window
     (NaN where there are none). Frames whose whole window lies inside the demo and is finite take the
-    middle order statistic from SciPy's 1-D rank filter, one pass per column; the rest (the first and last
-    ``window // 2`` frames of a demo, windows with a NaN) sort their window, gathered in chunks with NaN
-    outside the demo. Both give the same floats (an order statistic is a value of the window).
+    middle order statistic of their window (numpy's partition, or SciPy's 1-D rank filter, one pass per
+    column, above ``_RANK_FILTER_ELEMENTS``); the rest (the first and last ``window // 2`` frames of a
+    demo, windows with a NaN) sort their window, gathered in chunks with NaN outside the demo. All give
+    the same floats (an order statistic is a value of the window).
 
     ``valid`` (N,) marks the frames that count: the others are missing like NaN values (the result of
     ``np.where(valid[:, None], values, nan)`` without that copy of the values).
@@ -527,8 +531,6 @@ def window_median(
         if valid is None:
             return values.copy()
         return np.where(valid.reshape((-1,) + (1,) * (values.ndim - 1)), values, np.nan)
-    from scipy.ndimage import median_filter
-
     flat = values.reshape(len(values), -1)
     n, d = flat.shape
     h = window // 2
@@ -544,11 +546,21 @@ def window_median(
     idx = np.flatnonzero(full)
     fast = idx[missing[idx + h + 1] == missing[idx - h]]
     out = np.empty((n, d))
-    if fast.size:
+    if fast.size and n * d * width > _RANK_FILTER_ELEMENTS:
+        from scipy.ndimage import median_filter
+
         for j in range(d):
             column = np.array(flat[:, j], dtype=dtype)
             column[~np.isfinite(column)] = 0.0  # a NaN corrupts the filter's running order beyond its window
             out[fast, j] = median_filter(column, size=width, mode="nearest")[fast]
+    elif fast.size:
+        step = max(1, _WINDOW_ELEMENTS // width)
+        for j in range(d):
+            column = np.array(flat[:, j], dtype=dtype)
+            windows = np.lib.stride_tricks.sliding_window_view(column, width)  # row k: frames k .. k + 2h
+            for c0 in range(0, fast.size, step):  # chunks of frames bound the partitioned copy
+                rows = fast[c0 : c0 + step]
+                out[rows, j] = np.partition(windows[rows - h], h, axis=1)[:, h]
     sorted_here = np.ones(n, dtype=bool)
     sorted_here[fast] = False
     slow = np.flatnonzero(sorted_here)

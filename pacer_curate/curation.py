@@ -194,8 +194,8 @@ def curate_dataset(
         engine: ``local`` (this process) or ``ray`` (the exact LOO statistics in Ray tasks, same result:
             :mod:`pacer_curate.ray_engine`; needs ``pip install pacer-curate[ray]``), on the cluster at
             ``address`` (default: a local one).
-        jobs: processes on this machine for the aligned consensus (None: every usable core; the output is
-            the same bytes whatever the number).
+        jobs: processes on this machine for the aligned consensus, threads (up to 2) for the learned phase
+            (None: every usable core; the output is the same bytes whatever the number).
         overwrite: replace an existing OUT, only once the new one is complete.
         progress: progress bars on long stages.
         log: called with one-line status messages (warnings start with ``"warning: "``).
@@ -206,6 +206,8 @@ def curate_dataset(
     Raises:
         DatasetError: bad input or output location, with a one-line message naming the problem and the fix.
     """
+    import pyarrow.parquet
+
     from pacer_curate import dataset_io as io
     from pacer_curate.hub import LICENSE_FILES, curated_card
     from pacer_curate.metrics import detection_metrics
@@ -322,7 +324,7 @@ def curate_dataset(
     t_write = time.perf_counter()
     with io.atomic_directory(out_path, overwrite=overwrite) as tmp:
         (tmp / CURATION_PATH).parent.mkdir(parents=True)
-        res.ribbon_frame().to_parquet(tmp / RIBBON_PATH, index=False)
+        pyarrow.parquet.write_table(res.ribbon_table(), tmp / RIBBON_PATH)
         written = io.write_curated(
             src, tmp, columns, extra_files=carried, link_videos=plan.link, progress=progress
         )

@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -101,6 +100,10 @@ class SourceDataset:
     """Problems repaired while reading, one line each (see :func:`pacer_curate.validate.validate_source`)."""
     episode_files: dict[int, str] = field(default_factory=dict)
     """The input data file that holds each episode's frames (relative path); for messages."""
+    _vectors: dict[str, tuple[pa.Table, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    """:meth:`vector`'s arrays by key, with the table they were read from (a new table reads anew)."""
 
     @property
     def features(self) -> dict[str, dict]:
@@ -127,7 +130,13 @@ class SourceDataset:
         ]
 
     def vector(self, key: str, role: str = "feature") -> np.ndarray:
-        """Column ``key`` as a float64 (N, d) array; a one-line :class:`DatasetError` if it is unusable."""
+        """Column ``key`` as a float64 (N, d) array; a one-line :class:`DatasetError` if it is unusable.
+
+        Read-only and converted once per table: validation and curation share the array (at 1M x 14 the
+        float64 conversion costs ~0.4 s and 112 MB each time)."""
+        cached = self._vectors.get(key)
+        if cached is not None and cached[0] is self.table:
+            return cached[1]
         if key in self.features and key not in self.table.column_names:
             raise DatasetError(
                 f"{self.root}: {role} key '{key}' is declared in meta/info.json but the data files have no "
@@ -147,9 +156,12 @@ class SourceDataset:
                 f"not a float vector; float vector features present: {present} (pass --{role}-key NAME)"
             )
         try:
-            return column_to_numpy(self.table.column(key), f"{role} '{key}'")
+            values = column_to_numpy(self.table.column(key), f"{role} '{key}'")
         except ValueError as err:
             raise DatasetError(f"{self.root}: {err}") from None
+        values.flags.writeable = False
+        self._vectors[key] = (self.table, values)
+        return values
 
     def column_numpy(self, key: str) -> np.ndarray:
         return self.table.column(key).to_numpy()
@@ -235,9 +247,12 @@ def _load_jsonl(path: Path) -> list[dict]:
 
 # hand-written: LeRobot reads through datasets.Dataset.from_parquet (torch import, an on-disk arrow cache)
 def _read_parquet(path: Path) -> pa.Table:
-    """``pq.read_table`` with a one-line error naming the file (truncated, garbled, not parquet...)."""
+    """The whole parquet file ``path`` as a table, with a one-line error naming the file (truncated, garbled,
+    not parquet...). Through ``pq.ParquetFile``, which gives ``pq.read_table``'s table for one file without
+    ``pyarrow.dataset`` (whose import loads pandas: ~1 s of a small curation's start-up)."""
     try:
-        return pq.read_table(path)
+        with pq.ParquetFile(path) as file:
+            return file.read()
     except KeyboardInterrupt:
         raise
     except Exception as err:  # pyarrow raises OSError, ArrowInvalid, ArrowTypeError... for a damaged file
@@ -667,6 +682,8 @@ def _read_v21(root: Path) -> SourceDataset:
     episodes = pa.Table.from_pylist(rows)
 
     legacy_tasks = _v21_tasks(root / "meta" / "tasks.jsonl")
+    import pandas as pd  # only here (v2.1 input): the tasks table's index is a pandas index
+
     tasks = pa.Table.from_pandas(
         pd.DataFrame(
             {"task_index": pd.array([t["task_index"] for t in legacy_tasks], dtype="int64")},

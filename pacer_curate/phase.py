@@ -19,6 +19,9 @@ that each episode is one contiguous run. See docs/phase.md.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +36,13 @@ EARLY_STOP_EVERY, EARLY_STOP_PAIRS = 25, 4096
 """With --phase-early-stop: check the held-out pair loss every this many Adam steps, on this many pairs."""
 SCORER_STREAM = 1
 """Second entry of the seed sequence [seed, SCORER_STREAM] that initialises g_psi (the pairs use seed)."""
+SCORER_BLOCK_ROWS = 1024
+"""Rows per block of g_psi's passes (the last block takes the remainder): the blocks, and so the floats, are
+the same whatever the number of threads that share them. A multiple of the matmul kernels' row tile, so a
+row's float is also that of one pass over the whole batch (see ``SCORE_ROWS``)."""
+SCORER_THREADS = 2
+"""Threads that share g_psi's row blocks (numpy's kernels release the GIL): ~1.4x per Adam step on 4096
+rows; Python's share of a step leaves little for more."""
 SCORE_ROWS = 8192
 """Frames scored per forward pass of g_psi: 2-3x faster than one batch and without the (N, hidden)
 activations of all frames at once (1M x 64 float32 = 256 MB per layer). The same floats as one batch as
@@ -97,13 +107,19 @@ def sample_pairs(
 
 
 def ranking_scores(
-    state: np.ndarray, episode: np.ndarray, config: PhaseConfig, seed: int, progress: bool = False
+    state: np.ndarray,
+    episode: np.ndarray,
+    config: PhaseConfig,
+    seed: int,
+    progress: bool = False,
+    jobs: int | None = None,
 ) -> np.ndarray:
     """Train the scorer g_psi with the pairwise logistic ranking loss and return g_psi(x) of every frame.
 
     L_rank = mean over sampled pairs t > t' of log(1 + exp(m - (g(x_t) - g(x_t')))) (Sec. 3.2), on states
     standardised per dimension; Adam; everything seeded. g_psi is a float32 MLP in numpy (:class:`Scorer`),
-    trained on one BLAS thread, so the scores do not depend on the machine's core count. With
+    trained on one BLAS thread in fixed blocks of rows that up to ``SCORER_THREADS`` threads share (at most
+    ``jobs``; None: the usable cores), so the scores do not depend on the machine's core count. With
     ``config.early_stop`` > 0 (not in the paper) training stops once the 0-1 loss on held-out pairs (the
     share ranked against time; the pairs are drawn after the training pairs, so these are unchanged) falls
     by less than ``early_stop`` over ``EARLY_STOP_EVERY`` steps: the steps run are then a prefix of the full
@@ -112,18 +128,23 @@ def ranking_scores(
     from threadpoolctl import threadpool_limits  # a dependency of scikit-learn
     from tqdm.auto import tqdm
 
+    from pacer_curate.consensus import resolve_jobs
+
     x = np.asarray(state, dtype=np.float32)
     mean, std = x.mean(axis=0), x.std(axis=0)
     x = (x - mean) / np.where(std > 1e-12, std, 1.0)
     rng = np.random.default_rng(seed)
     early, late = sample_pairs(episode, config.steps * config.pairs_per_step, rng)
     held = sample_pairs(episode, EARLY_STOP_PAIRS, rng) if config.early_stop > 0 else None
+    threads = min(SCORER_THREADS, resolve_jobs(jobs))
     scorer = Scorer.init(x.shape[1], config.hidden, seed)
     adam = Adam(scorer.params, lr=config.lr)
     e_all, l_all = early.reshape(config.steps, -1), late.reshape(config.steps, -1)
     held_rows = np.concatenate([held[1], held[0]]) if held is not None else None
     previous = np.inf
-    with threadpool_limits(limits=1):  # a tiny MLP: threads only add overhead
+    helpers = ThreadPoolExecutor(threads - 1) if threads > 1 else nullcontext()
+    with threadpool_limits(limits=1), helpers as pool:  # a tiny MLP: BLAS threads only add overhead
+        scorer.pool, scorer.threads = pool, threads
         for step in tqdm(range(config.steps), desc="phase (ranking loss)", disable=not progress, leave=False):
             rows = np.concatenate([l_all[step], e_all[step]])
             batch = x[rows]
@@ -140,7 +161,13 @@ def ranking_scores(
                     break
                 previous = misordered
         blocks = [scorer.forward(x[i : i + SCORE_ROWS]) for i in range(0, len(x), SCORE_ROWS)]
+        scorer.pool, scorer.threads = None, 1
     return np.concatenate(blocks).astype(np.float64) if blocks else np.zeros(0)
+
+
+def _each(fn: Callable[[slice], None], blocks: list[slice]) -> None:
+    for r in blocks:
+        fn(r)
 
 
 def _sigmoid(h: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -166,6 +193,9 @@ class Scorer:
     system and page-faults them back)."""
 
     params: list[np.ndarray]
+    pool: ThreadPoolExecutor | None = field(default=None, repr=False)
+    """Where ``threads - 1`` of the threads that share the row blocks run (None: this thread alone)."""
+    threads: int = 1
     _work: dict[int, list[np.ndarray]] = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -187,33 +217,64 @@ class Scorer:
             self._work[rows] = [np.empty((rows, hidden), dtype=np.float32) for _ in range(8)]
         return self._work[rows]
 
+    def _each_block(self, fn: Callable[[slice], None], rows: int) -> None:
+        """``fn(r)`` for every ``SCORER_BLOCK_ROWS`` block ``r`` of ``rows``, the blocks dealt round the
+        threads (this one first). Rows are independent in the passes, so each block writes its own rows."""
+        size, count = SCORER_BLOCK_ROWS, max(1, rows // SCORER_BLOCK_ROWS)
+        blocks = [slice(k * size, (k + 1) * size) for k in range(count - 1)]
+        blocks.append(slice((count - 1) * size, rows))  # the last one takes the remainder
+        if self.pool is None or count == 1:
+            _each(fn, blocks)
+            return
+        shares = [blocks[k :: self.threads] for k in range(self.threads)]
+        futures = [self.pool.submit(_each, fn, share) for share in shares[1:] if share]
+        _each(fn, shares[0])
+        for future in futures:
+            future.result()
+
     def forward(self, x: np.ndarray) -> np.ndarray:
         """g_psi(x), (rows,) float32, for float32 rows ``x``; :meth:`backward` reads this call's buffers."""
         w1, b1, w2, b2, w3, b3 = self.params
-        h1, s1, a1, h2, s2, a2, _, _ = self._buffers(len(x))
-        np.matmul(x, w1.T, out=h1)
-        h1 += b1
-        np.multiply(h1, _sigmoid(h1, s1), out=a1)  # SiLU
-        np.matmul(a1, w2.T, out=h2)
-        h2 += b2
-        np.multiply(h2, _sigmoid(h2, s2), out=a2)
-        return a2 @ w3[0] + b3[0]
+        work = self._buffers(len(x))
+        g = np.empty(len(x), dtype=np.float32)
+
+        def block(r: slice) -> None:
+            h1, s1, a1, h2, s2, a2 = (b[r] for b in work[:6])
+            np.matmul(x[r], w1.T, out=h1)
+            h1 += b1
+            np.multiply(h1, _sigmoid(h1, s1), out=a1)  # SiLU
+            np.matmul(a1, w2.T, out=h2)
+            h2 += b2
+            np.multiply(h2, _sigmoid(h2, s2), out=a2)
+            g[r] = a2 @ w3[0] + b3[0]
+
+        self._each_block(block, len(x))
+        return g
 
     def backward(self, x: np.ndarray, dg: np.ndarray) -> list[np.ndarray]:
         """Gradients of sum(dg * g_psi(x)) over ``params``, after :meth:`forward` of the same ``x``.
 
-        silu'(h) = s (1 + h (1 - s)) with s = sigmoid(h)."""
+        silu'(h) = s (1 + h (1 - s)) with s = sigmoid(h). The per-row factors go by blocks; the sums over
+        rows are whole-batch products (their floats do not depend on the blocks)."""
         _, _, w2, _, w3, _ = self.params
-        h1, s1, a1, h2, s2, a2, dh1, dh2 = self._buffers(len(x))
+        work = self._buffers(len(x))
         one = np.float32(1.0)
-        for h, s, dh in ((h2, s2, dh2), (h1, s1, dh1)):  # dh = silu'(h), in place
-            np.subtract(one, s, out=dh)
-            dh *= h
-            dh += one
-            dh *= s
-        dh2 *= np.multiply.outer(dg, w3[0])
-        dh1 *= dh2 @ w2
-        grads = [dh1.T @ x, dh1.sum(axis=0), dh2.T @ a1, dh2.sum(axis=0), (dg @ a2)[None, :]]
+
+        def block(r: slice) -> None:
+            h1, s1, _, h2, s2, _, dh1, dh2 = (b[r] for b in work)
+            for h, s, dh in ((h2, s2, dh2), (h1, s1, dh1)):  # dh = silu'(h), in place
+                np.subtract(one, s, out=dh)
+                dh *= h
+                dh += one
+                dh *= s
+            dh2 *= np.multiply.outer(dg[r], w3[0])
+            dh1 *= dh2 @ w2
+
+        self._each_block(block, len(x))
+        _, _, a1, _, _, a2, dh1, dh2 = work
+        second = self.pool.submit(np.matmul, dh2.T, a1) if self.pool else None  # the largest product
+        grads = [dh1.T @ x, dh1.sum(axis=0), None, dh2.sum(axis=0), (dg @ a2)[None, :]]
+        grads[2] = second.result() if second else dh2.T @ a1
         return [*grads, dg.sum(keepdims=True)]
 
 
@@ -402,8 +463,12 @@ def estimate_phase_report(
     seed: int,
     bins: int = 96,
     progress: bool = False,
+    jobs: int | None = None,
 ) -> tuple[np.ndarray, dict]:
     """PHASEESTIMATE of Algorithm 1 with its quality report (:mod:`pacer_curate.phase_quality`).
+
+    ``jobs``: threads for the learned phase's scorer (:func:`ranking_scores`; the same floats whatever the
+    number).
 
     ``method='auto'`` (not in the paper) trains the paper's learned phase first and keeps it when its
     verdict is ``ok`` (then it is bit-identical to ``method='learned'``). When it is only ``compressed`` or
@@ -424,7 +489,7 @@ def estimate_phase_report(
         phase, turns = cyclic_phase(state, episode)
         report = _report(phase, episode, bins, geometry, config, "cyclic", turns=turns)
     else:
-        score = ranking_scores(state, episode, config, seed, progress)
+        score = ranking_scores(state, episode, config, seed, progress, jobs)
         phase = normalise_scores(score, episode, config.normalise, config.quantile)
         report = _report(phase, episode, bins, geometry, config, "learned", normalise=config.normalise)
         if requested == "auto":

@@ -69,8 +69,10 @@ def standardise(state: np.ndarray) -> np.ndarray:
     x = np.asarray(state, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
-    mean, std = x.mean(axis=0), x.std(axis=0)
-    return (x - mean) / np.where(std > 1e-12, std, 1.0)
+    z = x - x.mean(axis=0)
+    std = np.sqrt(np.square(z).sum(axis=0) / max(len(z), 1))  # x.std(axis=0)'s floats, one temporary less
+    z /= np.where(std > 1e-12, std, 1.0)
+    return z
 
 
 def kendall_tau(values: np.ndarray, episode: np.ndarray, max_frames: int = MAX_TAU_FRAMES) -> np.ndarray:

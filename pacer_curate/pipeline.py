@@ -9,10 +9,9 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
-import pandas as pd
 
 from pacer_curate import trust
 from pacer_curate.config import CurationConfig
@@ -30,6 +29,9 @@ from pacer_curate.trust import (
     tukey_weight,
     widen_support,
 )
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 DOWNWEIGHT_WARNING = 0.3
 """Warn when more than this fraction of a group's frames get w < LOW_TRUST."""
@@ -52,9 +54,11 @@ class CurationResult:
     warnings: list[str] = field(default_factory=list)
     phase_quality: dict[int, dict] = field(default_factory=dict)  # group -> phase-quality report (JSON-able)
 
-    def ribbon_frame(self) -> pd.DataFrame:
-        """All ribbons as one table (the layout of ``meta/pacer/ribbon.parquet``)."""
-        return pd.concat([r.to_frame(g) for g, r in sorted(self.ribbons.items())], ignore_index=True)
+    def ribbon_table(self) -> pa.Table:
+        """All ribbons as one table, groups in order (the layout of ``meta/pacer/ribbon.parquet``)."""
+        import pyarrow as pa
+
+        return pa.concat_tables([r.to_table(g) for g, r in sorted(self.ribbons.items())])
 
 
 def _validate(state: np.ndarray, action: np.ndarray, episode: np.ndarray, *others: np.ndarray | None) -> None:
@@ -111,7 +115,7 @@ def _curate_group(
 ) -> dict:
     """Algorithm 1 for one task; frames sorted by (episode, frame)."""
     t0 = time.perf_counter()
-    phase, phase_report = estimate_phase_report(state, episode, cfg.phase, seed, cfg.bins, progress)
+    phase, phase_report = estimate_phase_report(state, episode, cfg.phase, seed, cfg.bins, progress, jobs)
     bin_index = assign_bins(phase, cfg.bins)
     t1 = time.perf_counter()
 
@@ -228,8 +232,9 @@ def curate(
         progress: show progress bars.
         loo_statistics: the exact LOO statistics of Sec. 3.4 (default: :func:`trust.loo_statistics`);
             :func:`pacer_curate.ray_engine.curate_ray` passes a distributed one with the same result.
-        jobs: processes for the stages that split across cores (the aligned consensus of
-            ``align='nearest'``); None: every usable core, 1: this process alone. The result is the same.
+        jobs: cores for the stages that split across them (processes for the aligned consensus of
+            ``align='nearest'``, up to 2 threads for the learned phase); None: every usable core, 1: this
+            process alone, one thread. The result is the same.
 
     Returns:
         A :class:`CurationResult` with per-frame phase, bin, weight, target, residual, z and support, in the

@@ -8,11 +8,14 @@ versions used for trust live in :mod:`pacer_curate.trust`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from pacer_curate.stats import bin_rows, episode_runs, residual_spread
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 
 def assign_bins(phase: np.ndarray, bins: int) -> np.ndarray:
@@ -59,26 +62,30 @@ class Ribbon:
     def bins(self) -> int:
         return len(self.count)
 
-    def to_frame(self, group: int) -> pd.DataFrame:
-        """One row per bin; vector tokens as lists (the layout of ``meta/pacer/ribbon.parquet``)."""
+    def to_table(self, group: int) -> pa.Table:
+        """One row per bin; vector tokens as lists (the layout of ``meta/pacer/ribbon.parquet``); NaN is
+        stored as null, as pandas' ``to_parquet`` stored it (no pandas import: it costs ~0.4 s)."""
+        import pyarrow as pa
+
         b = np.arange(self.bins)
-        return pd.DataFrame(
-            {
-                "group": np.full(self.bins, group, dtype=np.int64),
-                "bin": b,
-                "phase_lo": b / self.bins,
-                "phase_hi": (b + 1) / self.bins,
-                "count": self.count,
-                "n_demos": self.n_demos,
-                "alpha_a": list(self.alpha_a),
-                "beta_a": self.beta_a,
-                "alpha_s": list(self.alpha_s),
-                "beta_s": self.beta_s,
-                "t_a": list(self.t_a),
-                "t_s": list(self.t_s),
-                "mad": self.mad,
-            }
-        )
+        scalars = {
+            "group": np.full(self.bins, group, dtype=np.int64),
+            "bin": b,
+            "phase_lo": b / self.bins,
+            "phase_hi": (b + 1) / self.bins,
+            "count": self.count,
+            "n_demos": self.n_demos,
+        }
+        columns = {k: pa.array(v, from_pandas=True) for k, v in scalars.items()}
+        for name in ("alpha_a", "beta_a", "alpha_s", "beta_s", "t_a", "t_s", "mad"):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.ndim == 1:
+                columns[name] = pa.array(v, from_pandas=True)
+            else:  # (bins, d) as list<double> rows
+                flat = pa.array(v.reshape(-1), from_pandas=True)
+                offsets = pa.array(np.arange(self.bins + 1) * v.shape[1], pa.int32())
+                columns[name] = pa.ListArray.from_arrays(offsets, flat)
+        return pa.table(columns)
 
 
 def compute_ribbon(

@@ -249,7 +249,7 @@ def _stats(frames: pd.DataFrame, features: dict) -> dict:
 
 
 def _ribbon(frames: pd.DataFrame, bins: int) -> pd.DataFrame:
-    """Per-bin medians like `CurationResult.ribbon_frame()`; the last bin is left empty (NaN)."""
+    """Per-bin medians like `CurationResult.ribbon_table()`; the last bin is left empty (NaN)."""
     phase = frames["pacer.phase"].to_numpy()
     b = np.clip((phase * bins).astype(int), 0, bins - 1)
     b[b == bins - 1] = bins - 2  # leave one empty bin, as real ribbons can have

@@ -94,9 +94,17 @@ def test_windowed_mean_and_median_match_per_frame_loops(rng: np.random.Generator
             np.testing.assert_allclose(med[t], np.median(values[rows], axis=0), atol=1e-12)
 
 
+@pytest.mark.parametrize("inner", ["partition", "rank_filter"])
 @pytest.mark.parametrize("window", [2, 9, 41])
-def test_windowed_median_is_exact_on_long_demos_with_missing_values(rng: np.random.Generator, window) -> None:
-    """Interior frames go through the rank filter, demo ends and NaN windows through the sort: same floats."""
+def test_windowed_median_is_exact_on_long_demos_with_missing_values(
+    rng: np.random.Generator, window, inner, monkeypatch
+) -> None:
+    """Interior frames go through numpy's partition (small inputs) or SciPy's rank filter (large ones),
+    demo ends and NaN windows through the sort: the same floats."""
+    from pacer_curate import consensus
+
+    monkeypatch.setattr(consensus, "_RANK_FILTER_ELEMENTS", 10**12 if inner == "partition" else 0)
+    monkeypatch.setattr(consensus, "_WINDOW_ELEMENTS", 2000)  # several chunks of frames
     episode = np.repeat(np.arange(4), [150, 30, 3, 90])
     values = rng.normal(size=(len(episode), 3))
     values[rng.random(values.shape) < 0.01] = np.nan

@@ -106,4 +106,4 @@ def test_same_input_and_seed_give_bit_identical_outputs():
     runs = [curate(demos.state, demos.action, demos.episode_index, CurationConfig(seed=4)) for _ in range(2)]
     for key in ("phase", "weight", "target", "z"):
         np.testing.assert_array_equal(getattr(runs[0], key), getattr(runs[1], key))
-    assert runs[0].ribbon_frame().equals(runs[1].ribbon_frame())
+    assert runs[0].ribbon_table().equals(runs[1].ribbon_table())

@@ -247,18 +247,41 @@ def test_adam_updates_like_torch_optim_adam_to_float32_rounding(rng):
         np.testing.assert_allclose(p, q.detach().numpy(), rtol=1e-5, atol=1e-6)
 
 
-def test_learned_phase_is_seeded_and_does_not_depend_on_the_blas_thread_count(rng):
+def test_learned_phase_is_seeded_and_does_not_depend_on_the_blas_or_scorer_thread_count(rng, monkeypatch):
     from threadpoolctl import threadpool_limits
 
+    from pacer_curate import phase
     from pacer_curate.phase import ranking_scores
 
     state = rng.normal(size=(3000, 6)).cumsum(axis=0)
     episode = np.repeat(np.arange(10), 300)
-    config = PhaseConfig(steps=20, pairs_per_step=256)
-    first = ranking_scores(state, episode, config, seed=5)
+    config = PhaseConfig(steps=20, pairs_per_step=1500)  # 3000 rows a step: two scorer blocks, one uneven
+    first = ranking_scores(state, episode, config, seed=5, jobs=1)
     with threadpool_limits(limits=2):
-        assert np.array_equal(ranking_scores(state, episode, config, seed=5), first)
+        assert np.array_equal(ranking_scores(state, episode, config, seed=5, jobs=1), first)
+    monkeypatch.setattr(phase, "SCORER_THREADS", 3)
+    for jobs in (2, 3, None):  # the row blocks dealt to 2 or 3 threads
+        assert np.array_equal(ranking_scores(state, episode, config, seed=5, jobs=jobs), first)
     assert not np.array_equal(ranking_scores(state, episode, config, seed=6), first)
+
+
+def test_scorer_blocks_cover_every_row_once_in_any_number_of_threads(rng):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pacer_curate.phase import SCORER_BLOCK_ROWS, Scorer
+
+    for rows in (5, SCORER_BLOCK_ROWS, 3 * SCORER_BLOCK_ROWS + 17):
+        seen = np.zeros(rows, dtype=np.int64)
+        for threads in (1, 2, 4):
+            with ThreadPoolExecutor(threads - 1 or 1) as pool:
+                scorer = Scorer([], pool=pool if threads > 1 else None, threads=threads)
+                blocks: list[slice] = []
+                scorer._each_block(blocks.append, rows)
+            seen[:] = 0
+            for r in blocks:
+                seen[r] += 1
+                assert r.stop - r.start >= min(rows, SCORER_BLOCK_ROWS)  # no short block: the floats keep
+            assert (seen == 1).all()
 
 
 def test_the_learned_phase_imports_no_torch():

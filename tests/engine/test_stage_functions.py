@@ -141,3 +141,37 @@ def test_choose_tangent_picks_the_state_tangent_for_velocity_actions():
 def test_config_refuses_a_degenerate_value_naming_the_option():
     with pytest.raises(ValueError, match=r"--phase-pairs 0 is out of range"):
         CurationConfig(phase=dict(pairs_per_step=0))
+
+
+def test_ribbon_table_is_what_pandas_to_parquet_stored():
+    """meta/pacer/ribbon.parquet was written through pandas; the pyarrow table keeps its columns, types and
+    nulls (a bin no frame reaches is NaN in memory, null on disk), without importing pandas to write it."""
+    import pandas as pd
+    import pyarrow as pa
+
+    rng = np.random.default_rng(0)
+    state, action = rng.normal(size=(40, 3)), rng.normal(size=(40, 2))
+    episode = np.repeat([0, 1], 20)
+    bin_index = np.tile(np.arange(20), 2) // 4  # bins 5 and 6 stay empty
+    ribbon = compute_ribbon(state, action, state_speed(state, episode), bin_index, episode, 7)
+    assert np.isnan(ribbon.alpha_a[6]).all()
+    b = np.arange(ribbon.bins)
+    frame = pd.DataFrame(
+        {
+            "group": np.full(ribbon.bins, 3, dtype=np.int64),
+            "bin": b,
+            "phase_lo": b / ribbon.bins,
+            "phase_hi": (b + 1) / ribbon.bins,
+            "count": ribbon.count,
+            "n_demos": ribbon.n_demos,
+            **{
+                k: list(v) if v.ndim == 2 else v
+                for k in ("alpha_a", "beta_a", "alpha_s", "beta_s", "t_a", "t_s", "mad")
+                for v in [getattr(ribbon, k)]
+            },
+        }
+    )
+    expected = pa.Table.from_pandas(frame, preserve_index=False).replace_schema_metadata(None)
+    table = ribbon.to_table(3)
+    assert table.equals(expected)
+    assert table.column("alpha_a").combine_chunks().flatten().null_count == 4  # 2 empty bins x 2 dims

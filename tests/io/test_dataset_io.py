@@ -136,3 +136,17 @@ def test_missing_state_key_lists_float_vector_features(tmp_path):
     assert "observation.state, action" in message
     with pytest.raises(io.DatasetError, match="not a float vector"):
         src.vector("episode_index", "state")
+
+
+def test_vector_is_read_once_per_table_and_read_only(bases):
+    from dataclasses import replace
+
+    src = io.read_dataset(bases["v30"])
+    state = src.vector("observation.state", "state")
+    assert src.vector("observation.state", "state") is state  # validation and curation share it
+    assert not state.flags.writeable  # so neither can change what the other sees
+    with pytest.raises(ValueError):
+        state[0, 0] = 1.0
+    fewer = replace(src, table=src.table.slice(0, 5))  # a new table (e.g. --videos complete) reads anew
+    np.testing.assert_array_equal(fewer.vector("observation.state", "state"), state[:5])
+    assert src.vector("observation.state", "state") is state

@@ -16,20 +16,25 @@ import pyarrow.parquet as pq
 from _cli_utils import make_dataset, write_v21_dataset
 
 HEAVY = ("torch", "torchvision", "lerobot", "datasets", "sklearn.metrics", "huggingface_hub", "transformers")
+V30_UNUSED = ("scipy.ndimage", "pyarrow.dataset")
+"""Not imported by a small v3.0 curation either (~0.3 s and ~0.1 s of start-up): running medians of more than
+``consensus._RANK_FILTER_ELEMENTS`` values use SciPy's rank filter, and ``pq.read_table`` would import
+``pyarrow.dataset`` (pandas is imported anyway: pyarrow's array conversions load it)."""
 
 SCRIPT = textwrap.dedent(
     """
     import json, sys
     from pacer_curate.cli import main
 
-    runs = json.loads(sys.argv[1])
+    runs, watched = json.loads(sys.argv[1]), json.loads(sys.argv[2])
+    loaded = []
     for args in runs:
         try:
             main(args + ["--quiet", "--phase-method", "time"])
         except SystemExit as exit_:
             assert not exit_.code, (args, exit_.code)
-    heavy = json.loads(sys.argv[2])
-    print(json.dumps(sorted(m for m in heavy if m in sys.modules)))
+        loaded.append(sorted(m for m in watched if m in sys.modules))  # after each run
+    print(json.dumps(loaded))
     """
 )
 
@@ -43,14 +48,16 @@ def test_a_curation_run_imports_no_torch_lerobot_datasets_or_sklearn(tmp_path):
     runs = [[str(v30), str(tmp_path / "out30")], [str(v21), str(tmp_path / "out21")]]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1"}
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, json.dumps(runs), json.dumps(HEAVY)],
+        [sys.executable, "-c", SCRIPT, json.dumps(runs), json.dumps(HEAVY + V30_UNUSED)],
         capture_output=True,
         text=True,
         env=env,
         timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert json.loads(proc.stdout.strip().splitlines()[-1]) == []
+    after_v30, after_v21 = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert after_v30 == []
+    assert [m for m in after_v21 if m in HEAVY] == []
 
     record = json.loads((tmp_path / "out30" / "meta" / "pacer" / "curation.json").read_text())
     assert 0.0 <= record["detection"]["auroc"] <= 1.0  # the AUROC was computed

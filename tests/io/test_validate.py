@@ -286,3 +286,17 @@ def test_identical_runs_write_identical_metadata_bytes(bases, tmp_path, base):
     assert list(stats) == sorted(stats)
     assert all(list(v) == sorted(v) for v in stats.values())
     shutil.rmtree(out)
+
+
+def test_unique_pairs_is_numpys_row_wise_unique():
+    from pacer_curate.validate import _unique_pairs
+
+    rng = np.random.default_rng(4)
+
+    for _ in range(200):
+        n = int(rng.integers(0, 60))
+        a, b = rng.integers(-5, 6, n), rng.integers(-3, 9, n)
+        expected = np.unique(np.stack([a, b], axis=1), axis=0) if n else np.empty((0, 2), dtype=np.int64)
+        np.testing.assert_array_equal(_unique_pairs(a, b), expected)
+    huge = np.array([0, 2**40, 2**40]), np.array([2**40, 0, 0])  # a key beyond int64: the row-wise unique
+    np.testing.assert_array_equal(_unique_pairs(*huge), [[0, 2**40], [2**40, 0]])
