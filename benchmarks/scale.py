@@ -28,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -39,6 +39,9 @@ DOC = ROOT / "docs" / "performance.md"
 RAW = ROOT / "benchmarks" / "results" / "scale.json"
 """The measurements behind DOC (``--render-only`` renders DOC from them again)."""
 FPS = 30
+IMAGE_KB, IMAGE_FILE_MB = 30, 100
+"""The "images" case: 30 kB of (incompressible) image bytes per frame, about 1 GB at 36,000 frames, in data
+files of about 100 MB (LeRobot's default ``data_files_size_in_mb``)."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,10 @@ class Case:
     naive: bool = False
     config: str = "paper"  # a preset of pacer_curate.config.PRESETS: "paper" or "default"
     jobs: int | None = None  # processes of the aligned consensus (None: every core, the library default)
+    image_kb: int = (
+        0  # "images" cases: an image column of this many kB per frame (dataset_io.STREAMED_DTYPES)
+    )
+    read_at_once: bool = False  # "images" cases: every column read into memory (no streaming), for comparison
 
     @property
     def total(self) -> int:
@@ -60,7 +67,8 @@ class Case:
         if self.kind == "startup":  # both presets (STARTUP)
             return "startup"
         jobs = "" if self.jobs is None else f":jobs{self.jobs}"
-        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}{jobs}"
+        images = f":images{self.image_kb}kB" if self.image_kb else ""
+        return f"{self.kind}:{self.demos}:{self.frames}:{self.dims}:{self.config}{jobs}{images}"
 
 
 FULL = [
@@ -85,12 +93,14 @@ FULL = [
     Case("e2e", 200, 180, 14, config="default"),
     Case("e2e", 1000, 1000, 14, config="default"),
     Case("e2e", 5000, 200, 14, config="default"),
+    Case("images", 200, 180, 14, config="default", image_kb=IMAGE_KB),
     Case("startup", 0, 0, 0),
 ]
 QUICK = [
     Case("arrays", 20, 40, 3, naive=True),
     Case("arrays", 20, 40, 3, config="default"),
     Case("e2e", 20, 40, 3),
+    Case("images", 20, 40, 3, config="default", image_kb=1),
 ]
 CONFIGS = {
     "paper": "`CurationConfig.from_preset('paper')`, the paper's math: learned phase, 96 bins, z = r / MAD, "
@@ -148,8 +158,12 @@ def make_arrays(demos: int, frames: int, dims: int, seed: int = 0) -> dict[str, 
     )
 
 
-def write_dataset(root: Path, data: dict[str, np.ndarray], frames_per_file: int = 250_000) -> Path:
-    """A LeRobot v3.0 dataset at ``root``, parquet written directly in the v3.0 layout (no video)."""
+def write_dataset(
+    root: Path, data: dict[str, np.ndarray], frames_per_file: int = 250_000, image_kb: int = 0
+) -> Path:
+    """A LeRobot v3.0 dataset at ``root``, parquet written directly in the v3.0 layout (no video); with
+    ``image_kb``, an ``image`` feature of that many random kB per frame (as LeRobot stores images: a
+    struct of PNG bytes and a path), in files of about ``IMAGE_FILE_MB``."""
     import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -170,6 +184,13 @@ def write_dataset(root: Path, data: dict[str, np.ndarray], frames_per_file: int 
         "index": scalar,
         "task_index": scalar,
     }
+    if image_kb:
+        features["observation.images.wrist"] = {
+            "dtype": "image",
+            "shape": [96, 96, 3],
+            "names": ["height", "width", "channels"],
+        }
+        frames_per_file = max(1, IMAGE_FILE_MB * 1000 // image_kb)
     file_of, begin, files = np.zeros(demos, dtype=np.int64), 0, []
     for e in range(demos):  # whole episodes per file
         if starts[e] - begin >= frames_per_file:
@@ -182,10 +203,20 @@ def write_dataset(root: Path, data: dict[str, np.ndarray], frames_per_file: int 
         def vector(x: np.ndarray, a: int = a, b: int = b) -> pa.Array:
             return pa.FixedSizeListArray.from_arrays(pa.array(x[a:b].astype(np.float32).ravel()), dims)
 
+        columns = {"observation.state": vector(state), "action": vector(action)}
+        if image_kb:  # seeded by the file, so the dataset is the same bytes every time
+            size = image_kb * 1000
+            raw = np.random.default_rng([0, i]).integers(0, 256, (b - a) * size, dtype=np.uint8)
+            offsets = pa.array(np.arange(b - a + 1, dtype=np.int32) * size)
+            png = pa.BinaryArray.from_buffers(
+                pa.binary(), b - a, [None, offsets.buffers()[1], pa.py_buffer(raw)]
+            )
+            columns["observation.images.wrist"] = pa.StructArray.from_arrays(
+                [png, pa.array([None] * (b - a), pa.string())], names=["bytes", "path"]
+            )
         table = pa.table(
             {
-                "observation.state": vector(state),
-                "action": vector(action),
+                **columns,
                 "timestamp": pa.array((frame[a:b] / FPS).astype(np.float32)),
                 "frame_index": pa.array(frame[a:b].astype(np.int64)),
                 "episode_index": pa.array(episode[a:b].astype(np.int64)),
@@ -285,7 +316,8 @@ def _imports(quick: bool, config: str = "default") -> float:
     times measure work, not imports, and ``rss_imports_mb`` is the floor a curation process really has:
     the engine and the dataset I/O (:data:`CURATION_MODULES`), the tiny learned phase (it imports
     threadpoolctl and tqdm lazily) where the configuration's phase is learned, and ``scipy.ndimage`` where
-    its consensus takes running medians (``consensus.window_median``). Returns the import time.
+    its consensus takes running medians (``consensus.window_median``; a small case, under
+    ``_RANK_FILTER_ELEMENTS`` values, does not import it). Returns the import time.
 
     A curation imports neither torch, LeRobot, ``datasets`` nor ``sklearn.metrics``
     (``tests/engine/test_performance.py`` checks this of the modules imported here)."""
@@ -525,11 +557,16 @@ def run_startup(quick: bool) -> dict:
 
 def worker(case: Case, quick: bool, data_dir: Path | None) -> None:
     if case.kind == "build":
-        write_dataset(data_dir / "in", make_arrays(case.demos, case.frames, case.dims))
+        arrays = make_arrays(case.demos, case.frames, case.dims)
+        write_dataset(data_dir / "in", arrays, image_kb=case.image_kb)
         result: dict = {}
     elif case.kind == "arrays":
         result = run_arrays(case, quick)
     else:
+        if case.read_at_once:  # as before streaming: the image column read with the rest
+            from pacer_curate import dataset_io
+
+            dataset_io.STREAMED_DTYPES = ()
         result = run_e2e(case, quick, data_dir)
     print("RESULT " + json.dumps(result), flush=True)
 
@@ -556,9 +593,15 @@ def run_case(case: Case, quick: bool, timeout: float) -> dict:
     if case.kind == "arrays":
         return _spawn(case, quick, None, timeout)
     with tempfile.TemporaryDirectory(prefix="pacer-bench-") as tmp:
-        build = Case("build", case.demos, case.frames, case.dims)
+        build = Case("build", case.demos, case.frames, case.dims, image_kb=case.image_kb)
         _spawn(build, quick, Path(tmp), timeout)
-        return _spawn(case, quick, Path(tmp), timeout)
+        if case.kind != "images":
+            return _spawn(case, quick, Path(tmp), timeout)
+        # the same dataset streamed and read at once, each in a fresh process
+        result = _spawn(case, quick, Path(tmp), timeout)
+        in_mb = sum(p.stat().st_size for p in (Path(tmp) / "in" / "data").rglob("*.parquet")) / 1e6
+        eager = _spawn(replace(case, read_at_once=True), quick, Path(tmp), timeout)
+        return {**result, "read_at_once": eager, "in_data_mb": in_mb}
 
 
 def _stage(timings: dict, *names: str) -> float:
@@ -683,6 +726,7 @@ def render(
     ]
     for name in configs:
         lines += memory_table(results, name)
+    lines += images_table(results)
     lines += startup_table(results)
     static = STATIC.replace("@IMPORTS_FLOOR@", _imports_floor(results))
     lines += ["", "## Acceptance targets of the scale-out issue", ""] + targets(results) + ["", static]
@@ -721,6 +765,37 @@ def memory_table(results: list[tuple[Case, dict]], config: str = "paper") -> lis
     for row in r["memory"]:
         before, after, peak = (f"{row[k]:,.0f}" for k in ("before", "after", "peak"))
         lines.append(f"| `{row['stage']}` | {before} | {after} | {peak} |")
+    return lines
+
+
+def images_table(results: list[tuple[Case, dict]]) -> list[str]:
+    """A dataset with an image column, curated with the column streamed and read at once."""
+    rows = [(c, r) for c, r in results if c.kind == "images"]
+    if not rows:
+        return []
+    lines = ["", "## Image columns", ""]
+    lines += [
+        "LeRobot stores an `image` feature as encoded frames inside the data files. `pacer-curate` does not "
+        "read such columns with the others (`dataset_io.STREAMED_DTYPES`): the curation holds the columns "
+        "it reads, and the writer copies the images from IN one data file at a time "
+        "(`tests/io/test_streamed_columns.py` checks that OUT is the same bytes either way). The case "
+        "below (`benchmarks.scale`, kind `images`) has random image bytes (`image kB` per frame) in data "
+        f"files of about {IMAGE_FILE_MB} MB; `read at once` is the same run with the column read with the "
+        "rest, as before. `total` is the `curate_dataset` call.",
+        "",
+        *_header("config", "frames", "demos x frames", "dims", "image kB", "IN data (MB)", "columns",
+                 "total (s)", "peak RSS (MB)", text=1),
+    ]  # fmt: skip
+    for case, r in rows:
+        for how, run in (("image column streamed", r), ("read at once", r["read_at_once"])):
+            cells = [
+                case.image_kb,
+                f"{r['in_data_mb']:,.0f}",
+                how,
+                _fmt_s(run["total"]),
+                f"{run['rss_mb']:,.0f}",
+            ]
+            lines.append(_size(case, run) + "".join(f"| {c} " for c in cells) + "|")
     return lines
 
 
@@ -868,9 +943,13 @@ bin per demo:
 
 * **The learned phase** (`phase.ranking_scores`) trains g_psi, a float32 MLP in numpy (`phase.Scorer`:
   two hidden layers of 64 with SiLU, the forward and backward passes written out; `phase.Adam`, the update
-  of `torch.optim.Adam`), on one BLAS thread (`threadpoolctl`: a network this small only loses to threads,
-  and the scores do not depend on the core count), on 4096 frames per step (2 x `pairs_per_step`), then
-  scores every frame in blocks of `phase.SCORE_ROWS`. The passes reuse their (rows, hidden) buffers from
+  of `torch.optim.Adam`), on one BLAS thread (`threadpoolctl`: a network this small only loses to BLAS
+  threads), on 4096 frames per step (2 x `pairs_per_step`), then scores every frame in blocks of
+  `phase.SCORE_ROWS`. Each pass goes by fixed blocks of `phase.SCORER_BLOCK_ROWS` (1024) rows that two
+  threads share (`phase.SCORER_THREADS`, at most `--jobs`; numpy's kernels release the GIL): ~1.4x per
+  step, and the blocks, so the floats, do not depend on the thread count (the sums over rows stay whole
+  products; on this machine the scores are also bit-identical to one pass over the whole batch, and the
+  golden hashes did not change). The passes reuse their (rows, hidden) buffers from
   step to step: fresh 1 MB arrays at every step cost more than the arithmetic (the allocator hands them
   back to the system and page-faults them in again). `tests/engine/test_phase_methods.py` checks the
   gradients against torch's autograd and the Adam step against `torch.optim.Adam` to float32 rounding
@@ -896,7 +975,9 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
 * **imports** (before any data): a curation process imports neither torch, LeRobot nor datasets any more
   (the learned phase is numpy; `dataset_io` writes LeRobot's files with hand-written copies of its
   functions, each pinned to LeRobot's bytes and floats by a test), nor scikit-learn's metrics. What
-  remains: numpy, pyarrow, pandas, scipy.ndimage (the consensus's running medians, `default` only) and,
+  remains: numpy, pyarrow, pandas (pyarrow's array conversions import it), scipy.ndimage (the
+  consensus's running medians of more than `consensus._RANK_FILTER_ELEMENTS` values, `default` only:
+  smaller ones partition each window in numpy, which beats the import) and,
   in a `pacer-curate` process, typer and rich for the command line (not in the cases' floor: they call
   `curate_dataset`).@IMPORTS_FLOOR@
 * **allocator** (not applied; `benchmarks.scale.run_e2e` on the 5000 x 200 `paper` case in one process
@@ -906,8 +987,10 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
 * **reading** (`dataset_io.read_dataset`, then `curation.curate_dataset`): the arrow table (float32 state
   and action) plus float64 copies of state and action from `SourceDataset.vector` and the NaN checks. The
   parquet files are decoded with Arrow's system allocator, whose free pages are handed back after the read
-  (`dataset_io._reading_pool`): with Arrow's default (mimalloc) the freed decode buffers of a large read
-  stayed resident.
+  (`dataset_io._system_pool`): with Arrow's default (mimalloc) the freed decode buffers of a large read
+  stayed resident. State and action are converted to float64 once (`SourceDataset.vector` caches a
+  read-only array for validation and curation). Columns of `image` features are not read at all
+  (`dataset_io.STREAMED_DTYPES`; see "Image columns" above).
 * **phase** (`phase.estimate_phase_report`): the learned phase scores the frames in blocks of
   `phase.SCORE_ROWS` (8192 rows; one batch of all frames would hold (N, 64) float32 activations per
   layer); `phase_quality.state_geometry` holds a standardised copy of the state, its
@@ -934,7 +1017,11 @@ One float64 (N, d) array is 112 MB at 1M frames x 14-D. Reading the RSS-by-stage
   per-episode stats from blocks of equal-length episodes (`_STATS_BLOCK`, 4M comparisons, instead of
   LeRobot's 5000-bin histogram per dimension and episode: the same floats, checked in
   `tests/engine/test_performance.py`); data files are written on up to 4 threads, byte-identical to
-  sequential writes.
+  sequential writes. Streamed (image) columns are read back from IN one episode (one parquet row group)
+  at a time as each episode's row group is written (`write_table_one_row_group_per_episode(complete=)`),
+  so the images never sit in memory together: what must meet in one place for the exact medians is the
+  numeric state and action (float64, 8 bytes x d per frame), not the camera data. Reading a v2.1 input
+  still reads every column (its files are converted to the v3.0 layout, sized by their bytes).
 
 ## Beyond one machine: Ray
 
@@ -1017,7 +1104,12 @@ def main(argv: list[str] | None = None) -> None:
             kind, demos, frames, dims, *flags = spec.split(":")
             config = next((f for f in flags if f in CONFIGS), "paper")
             jobs = next((int(f[4:]) for f in flags if f.startswith("jobs")), None)
-            cases.append(Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config, jobs))
+            image_kb = next(
+                (int(f[6:-2]) for f in flags if f.startswith("images")), IMAGE_KB * (kind == "images")
+            )
+            cases.append(
+                Case(kind, int(demos), int(frames), int(dims), "naive" in flags, config, jobs, image_kb)
+            )
     if args.no_e2e:
         cases = [c for c in cases if c.kind != "e2e"]
     if args.config:  # the start-up case runs both presets

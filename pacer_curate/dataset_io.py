@@ -23,8 +23,8 @@ import shutil
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Collection, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,14 @@ from pacer_curate.schema import column_to_numpy
 V21, V30 = "v2.1", "v3.0"
 SUPPORTED_VERSIONS = (V21, V30)
 FLOAT_DTYPES = ("float16", "float32", "float64")
+STREAMED_DTYPES = ("image",)
+"""Features whose columns are not read into memory with the rest (not in LeRobot): LeRobot stores ``image``
+features as encoded frames inside the data files, often most of their bytes. The curation never reads
+them; :func:`write_curated` copies them file by file from IN (v3.0 input), so a dataset of images larger
+than memory is curated in the memory of its numeric columns."""
+SOURCE_ROW = "__pacer_source_row"
+"""Hidden column of :attr:`SourceDataset.table` when columns are streamed: each row's position in IN's data
+files (read order), carried through every repair that reorders or filters rows; never written."""
 # hand-written: LeRobot's (lerobot.datasets.utils) import torch, which reading must not; a test pins them
 DEFAULT_CHUNK_SIZE = 1000
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -100,6 +108,11 @@ class SourceDataset:
     """Problems repaired while reading, one line each (see :func:`pacer_curate.validate.validate_source`)."""
     episode_files: dict[int, str] = field(default_factory=dict)
     """The input data file that holds each episode's frames (relative path); for messages."""
+    streamed: list[str] = field(default_factory=list)
+    """Columns of IN's data files left out of ``table`` (:data:`STREAMED_DTYPES`), in IN's column order;
+    ``table`` then has the :data:`SOURCE_ROW` column, and the writer reads them per file."""
+    column_order: list[str] = field(default_factory=list)
+    """IN's data columns in stored order, streamed ones included (for the writer)."""
     _vectors: dict[str, tuple[pa.Table, np.ndarray]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
@@ -137,7 +150,7 @@ class SourceDataset:
         cached = self._vectors.get(key)
         if cached is not None and cached[0] is self.table:
             return cached[1]
-        if key in self.features and key not in self.table.column_names:
+        if key in self.features and key not in self.data_columns:
             raise DatasetError(
                 f"{self.root}: {role} key '{key}' is declared in meta/info.json but the data files have no "
                 f"such column; restore the column or pass another --{role}-key"
@@ -165,6 +178,22 @@ class SourceDataset:
 
     def column_numpy(self, key: str) -> np.ndarray:
         return self.table.column(key).to_numpy()
+
+    @property
+    def data_columns(self) -> list[str]:
+        """The dataset's data columns: ``table``'s and the streamed ones (not :data:`SOURCE_ROW`)."""
+        return [c for c in self.table.column_names if c != SOURCE_ROW] + self.streamed
+
+    def load_streamed(self) -> None:
+        """Read the streamed columns into ``table`` (in IN's column order), for the rare repairs that need
+        every byte of the rows (re-partitioning rows that were out of order)."""
+        if not self.streamed:
+            return
+        rows = self.table.column(SOURCE_ROW).to_numpy()
+        loaded = _streamed_columns(self, rows)
+        table = self.table.drop_columns([SOURCE_ROW])
+        self.table = _in_order(table, loaded, self.column_order)
+        self.streamed = []
 
 
 # hand-written: LeRobot builds columns with datasets.Dataset.from_dict (torch import); this keeps IN's type
@@ -247,12 +276,20 @@ def _load_jsonl(path: Path) -> list[dict]:
 
 # hand-written: LeRobot reads through datasets.Dataset.from_parquet (torch import, an on-disk arrow cache)
 def _read_parquet(path: Path) -> pa.Table:
-    """The whole parquet file ``path`` as a table, with a one-line error naming the file (truncated, garbled,
-    not parquet...). Through ``pq.ParquetFile``, which gives ``pq.read_table``'s table for one file without
-    ``pyarrow.dataset`` (whose import loads pandas: ~1 s of a small curation's start-up)."""
+    """The parquet file ``path`` as a table, with a one-line error naming the file (truncated, garbled, not
+    parquet...). Through ``pq.ParquetFile``, which gives ``pq.read_table``'s table for one file without
+    ``pyarrow.dataset`` (whose import costs ~0.1 s of a small curation)."""
+    return _read_parquet_skipping(path)[0]
+
+
+def _read_parquet_skipping(path: Path, skip: Collection[str] = ()) -> tuple[pa.Table, pa.Schema]:
+    """:func:`_read_parquet` without the columns ``skip``, and the file's whole schema."""
     try:
         with pq.ParquetFile(path) as file:
-            return file.read()
+            schema = file.schema_arrow
+            if not skip:
+                return file.read(), schema
+            return file.read(columns=[n for n in schema.names if n not in skip]), schema
     except KeyboardInterrupt:
         raise
     except Exception as err:  # pyarrow raises OSError, ArrowInvalid, ArrowTypeError... for a damaged file
@@ -263,12 +300,12 @@ def _read_parquet(path: Path) -> pa.Table:
 
 
 # hand-written: LeRobot has no such check; mismatched data files fail later inside datasets or pyarrow
-def _check_same_schema(root: Path, tables: list[tuple[str, pa.Table]]) -> None:
+def _check_same_schema(root: Path, schemas: list[tuple[str, pa.Schema]]) -> None:
     """Every data file has the first file's columns and types (else concatenation would mix or fail)."""
-    first_rel, first = tables[0]
-    reference = first.schema.remove_metadata()
-    for rel, table in tables[1:]:
-        schema = table.schema.remove_metadata()
+    first_rel, first = schemas[0]
+    reference = first.remove_metadata()
+    for rel, stored in schemas[1:]:
+        schema = stored.remove_metadata()
         if schema.equals(reference):
             continue
         missing = [n for n in reference.names if n not in schema.names]
@@ -328,7 +365,7 @@ def read_dataset(root: str | Path) -> SourceDataset:
     version = detect_version(root)
     reader = _read_v30 if version == V30 else _read_v21
     try:
-        with _reading_pool():
+        with _system_pool():
             src = reader(root)
         check_structure(src)
     except (DatasetError, KeyboardInterrupt):
@@ -343,8 +380,8 @@ def read_dataset(root: str | Path) -> SourceDataset:
 
 # not in LeRobot: its reads go through datasets' arrow cache, on disk
 @contextmanager
-def _reading_pool() -> Iterator[None]:
-    """Decode parquet with the system allocator, and hand its freed pages back after.
+def _system_pool() -> Iterator[None]:
+    """Decode (or encode) parquet with the system allocator, and hand its freed pages back after.
 
     Arrow's default allocator (mimalloc) keeps the freed decode buffers of a large read resident: reading
     1M frames of 14-D state and action (146 MB of columns) left ~350 MB resident with it and ~290 MB with
@@ -384,7 +421,11 @@ def _read_v30(root: Path) -> SourceDataset:
         raise DatasetError(
             f"{root} has no data/chunk-*/file-*.parquet files; the dataset is empty or incomplete"
         )
-    tables, files, start = [], [], 0
+    features = info.get("features") if isinstance(info.get("features"), dict) else {}
+    streamed_names = {
+        k for k, ft in features.items() if isinstance(ft, dict) and ft.get("dtype") in STREAMED_DTYPES
+    }
+    tables, schemas, files, start = [], [], [], 0
     for path in paths:
         rel = path.relative_to(root).as_posix()
         if not _V30_DATA_FILE.fullmatch(rel):
@@ -392,11 +433,16 @@ def _read_v30(root: Path) -> SourceDataset:
                 f"{path} is not named data/chunk-NNN/file-NNN.parquet as LeRobot v3.0 names data files; "
                 "rename it or move it out of data/"
             )
-        table = _read_parquet(path)
+        table, schema = _read_parquet_skipping(path, streamed_names)
+        if streamed_names & set(schema.names):
+            table = table.append_column(SOURCE_ROW, pa.array(np.arange(start, start + table.num_rows)))
         tables.append((rel, table))
+        schemas.append((rel, schema))
         files.append(DataFile(rel, start, start + table.num_rows))
         start += table.num_rows
-    _check_same_schema(root, tables)
+    _check_same_schema(root, schemas)
+    column_order = schemas[0][1].names
+    streamed = [n for n in column_order if n in streamed_names]
     located = [
         (f.rel_path, dict(zip(("chunk_index", "file_index"), _chunk_file(f.rel_path), strict=True)))
         for f in files
@@ -458,7 +504,66 @@ def _read_v30(root: Path) -> SourceDataset:
         videos,
         input_files=[DataFile(f.rel_path, f.start, f.stop) for f in files],
         warnings=warnings,
+        streamed=streamed,
+        column_order=list(column_order),
     )
+
+
+def _streamed_columns(src: SourceDataset, rows: np.ndarray) -> dict[str, pa.ChunkedArray]:
+    """The streamed columns of IN's rows ``rows`` (positions in IN's data files, in any order), read from
+    the files that hold them, each file once."""
+    starts = np.array([f.start for f in src.input_files])
+    which = np.searchsorted(starts, rows, side="right") - 1
+    order = np.argsort(which, kind="stable")  # the rows grouped by file
+    pieces = []
+    for group in np.split(order, np.flatnonzero(np.diff(which[order])) + 1) if len(rows) else []:
+        f = src.input_files[int(which[group[0]])]
+        local = rows[group] - f.start
+        lo, hi = int(local.min()), int(local.max()) + 1
+        columns = _read_rows(src.root / f.rel_path, lo, hi, src.streamed)
+        if np.array_equal(local, np.arange(lo, hi)):  # a run of the file (the usual case): no copy
+            pieces.append(columns)
+        else:
+            pieces.append(columns.take(pa.array(local - lo)))
+    if not pieces:
+        return {name: pa.chunked_array([], type=pa.null()) for name in src.streamed}
+    grouped = pa.concat_tables(pieces)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))  # grouped row of each of `rows`
+    identity = np.array_equal(order, np.arange(len(order)))
+    return {
+        name: grouped.column(name) if identity else grouped.column(name).take(pa.array(inverse))
+        for name in src.streamed
+    }
+
+
+def _read_rows(path: Path, lo: int, hi: int, columns: list[str]) -> pa.Table:
+    """Rows ``lo .. hi - 1`` of the parquet file ``path``, only ``columns``, reading only the row groups
+    that hold them (an episode's, in a LeRobot data file)."""
+    try:
+        with pq.ParquetFile(path) as file:
+            sizes = [file.metadata.row_group(i).num_rows for i in range(file.num_row_groups)]
+            ends = np.cumsum(sizes)
+            first, last = (
+                int(np.searchsorted(ends, lo, side="right")),
+                int(np.searchsorted(ends, hi - 1, side="right")),
+            )
+            table = file.read_row_groups(list(range(first, last + 1)), columns=columns)
+    except KeyboardInterrupt:
+        raise
+    except Exception as err:  # IN changed since it was read
+        raise DatasetError(
+            f"{path} could not be read again ({_one_line(err)}); keep IN unchanged while it is curated"
+        ) from None
+    begin = int(ends[first] - sizes[first])
+    return table.slice(lo - begin, hi - lo)
+
+
+def _in_order(table: pa.Table, extra: dict[str, pa.ChunkedArray], order: list[str]) -> pa.Table:
+    """``table`` with the columns ``extra`` added, columns in ``order`` first (then ``table``'s others)."""
+    names = [n for n in order if n in extra or n in table.column_names]
+    names += [n for n in table.column_names if n not in names]
+    return pa.table({n: extra[n] if n in extra else table.column(n) for n in names})
 
 
 # hand-written: LeRobot 0.6.1 no longer defines the v2.1 path templates (its converter globs the files)
@@ -619,7 +724,7 @@ def _read_v21(root: Path) -> SourceDataset:
         tables.append((rel, table))
         input_files.append(DataFile(rel, start, start + table.num_rows))
         start += table.num_rows
-    _check_same_schema(root, tables)
+    _check_same_schema(root, [(rel, t.schema) for rel, t in tables])
     if wrong_length:
         warnings.append(
             f"{root / 'meta' / 'episodes.jsonl'}: the length of episode(s) {wrong_length[:8]} disagrees with "
@@ -1009,17 +1114,25 @@ def hf_features(features: dict[str, dict]) -> dict[str, dict]:
 
 
 # hand-written: lerobot.datasets.io_utils imports torch; its writer copied (a test compares the bytes)
-def write_table_one_row_group_per_episode(table: pa.Table, path: Path) -> None:
+def write_table_one_row_group_per_episode(
+    table: pa.Table, path: Path, complete: Callable[[pa.Table], pa.Table] | None = None
+) -> None:
     """LeRobot's ``write_table_one_row_group_per_episode``: ``table`` (contiguous ``episode_index``) with
-    one parquet row group per episode, snappy, dictionary encoding."""
+    one parquet row group per episode, snappy, dictionary encoding. ``complete`` (not in LeRobot) makes
+    each episode's rows whole before they are written (the streamed columns: one episode in memory)."""
     episode_index = table.column("episode_index").to_numpy(zero_copy_only=False)
     starts = np.concatenate(([0], np.nonzero(np.diff(episode_index))[0] + 1))
-    writer = pq.ParquetWriter(str(path), table.schema, compression="snappy", use_dictionary=True)
+    writer = None
     try:
         for start, stop in zip(starts, np.append(starts[1:], len(episode_index)), strict=True):
-            writer.write_table(table.slice(start, stop - start))  # one episode -> one row group
+            part = table.slice(start, stop - start)  # one episode -> one row group
+            part = complete(part) if complete else part
+            if writer is None:
+                writer = pq.ParquetWriter(str(path), part.schema, compression="snappy", use_dictionary=True)
+            writer.write_table(part)
     finally:
-        writer.close()
+        if writer is not None:
+            writer.close()
 
 
 # hand-written: lerobot.utils.io_utils imports torch; the same json.dump arguments (a test compares the bytes)
@@ -1044,7 +1157,8 @@ def write_curated(
     A column whose name exists in ``src`` replaces it in place (same arrow type); others are appended.
     Stats (global ``meta/stats.json`` and per-episode ``stats/*`` in ``meta/episodes``) are recomputed for
     every written column. Videos are hard-linked when possible (``link_videos``), else copied; missing ones
-    are reported.
+    are reported. Streamed columns (``src.streamed``, images) are read from IN's data files as each data
+    file is written.
     Returns ``{"videos": {"linked": n, "copied": n, "missing": [paths]}}``.
     """
     from concurrent.futures import ThreadPoolExecutor
@@ -1067,17 +1181,28 @@ def write_curated(
             table = table.append_column(name, arr)
 
     hf = hf_features({k: {**ft, "shape": tuple(ft["shape"])} for k, ft in info["features"].items()})
-    hf = {k: v for k, v in hf.items() if k in table.column_names}
+    hf = {k: v for k, v in hf.items() if k in table.column_names or k in src.streamed}
     schema_meta = {b"huggingface": json.dumps({"info": {"features": hf}}).encode()}
 
+    def with_streamed(part: pa.Table) -> pa.Table:  # IN's streamed columns of these rows, read now
+        rows = part.column(SOURCE_ROW).to_numpy()
+        whole = _in_order(part.drop_columns([SOURCE_ROW]), _streamed_columns(src, rows), src.column_order)
+        return whole.replace_schema_metadata(schema_meta)
+
     def write_file(f: DataFile) -> None:
-        part = table.slice(f.start, f.stop - f.start).replace_schema_metadata(schema_meta)
+        part = table.slice(f.start, f.stop - f.start)
         path = tmp / f.rel_path
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_table_one_row_group_per_episode(part, path)
+        if src.streamed:  # an episode at a time
+            write_table_one_row_group_per_episode(part, path, with_streamed)
+        else:
+            write_table_one_row_group_per_episode(part.replace_schema_metadata(schema_meta), path)
 
-    # data files are independent and pyarrow writes without the GIL: a few at a time (same bytes)
-    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1, len(src.data_files)))) as pool:
+    # data files are independent and pyarrow writes without the GIL: a few at a time (same bytes); with
+    # streamed columns the system allocator hands each episode's buffers back
+    workers = max(1, min(4, os.cpu_count() or 1, len(src.data_files)))
+    allocator = _system_pool() if src.streamed else nullcontext()
+    with allocator, ThreadPoolExecutor(max_workers=workers) as pool:
         for _ in tqdm(
             pool.map(write_file, src.data_files),
             total=len(src.data_files),

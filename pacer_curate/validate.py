@@ -240,7 +240,7 @@ def check_columns(src: SourceDataset, info_path: Path) -> list[str]:
     type is right is added (warning)."""
     warnings = []
     where = src.root / (src.input_files[0].rel_path if src.input_files else "data")
-    columns = src.table.column_names
+    columns = src.data_columns
     for name in DEFAULT_COLUMNS:
         if name not in columns:
             raise refusal(
@@ -267,7 +267,8 @@ def check_columns(src: SourceDataset, info_path: Path) -> list[str]:
                 f"declares feature '{name}' ({ft['dtype']}) but the data files have no such column",
                 f"remove '{name}' from features or restore the column",
             )
-        _check_column(name, ft, src.table.column(name), where, info_path)
+        if name not in src.streamed:  # streamed (image) columns are stored as LeRobot decides: not checked
+            _check_column(name, ft, src.table.column(name), where, info_path)
     for name in columns:
         if name not in src.features:
             raise refusal(
@@ -526,6 +527,7 @@ def _order_rows(src: SourceDataset, rows: _Rows) -> None:
     if any(f.start not in first_rows or f.stop not in first_rows for f in src.data_files):
         from pacer_curate.dataset_io import _partition_by_episode
 
+        src.load_streamed()  # the file sizes count every column
         size = int(src.info.get("data_files_size_in_mb", 100))
         src.data_files = _partition_by_episode(src.table, size, int(src.info["chunks_size"]))
 

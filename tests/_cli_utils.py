@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 FAST = ["--phase-steps", "30", "--phase-pairs", "256", "--bins", "12", "--quiet"]
 """Engine options that keep a CLI test fast (the real engine, fewer ranking steps and bins)."""
 VIDEO_KEY = "observation.images.cam"
+IMAGE_KEY = "observation.images.wrist"
 
 
 def demos_by_task(n_episodes: int, dim: int, tasks: int, seed: int) -> list[tuple[int, dict]]:
@@ -41,6 +42,7 @@ def make_dataset(
     dim: int = 2,
     tasks: int = 1,
     video: bool = False,
+    image: bool = False,
     corrupted: bool = False,
     environment_state: bool = False,
     state_names: object = "flat",
@@ -71,6 +73,8 @@ def make_dataset(
             "shape": (32, 32, 3),
             "names": ["height", "width", "channels"],
         }
+    if image:  # LeRobot stores an image feature as encoded frames in the data files
+        features[IMAGE_KEY] = {"dtype": "image", "shape": (8, 8, 3), "names": ["height", "width", "channels"]}
     ds = LeRobotDataset.create(
         repo_id="test/pacer_in",
         fps=30,
@@ -95,6 +99,8 @@ def make_dataset(
                 frame["ground_truth.corrupted"] = np.array([float(ep["corrupted"][t])], dtype=np.float32)
             if video:
                 frame[VIDEO_KEY] = rng.integers(0, 255, (32, 32, 3), dtype=np.uint8)
+            if image:
+                frame[IMAGE_KEY] = rng.integers(0, 255, (8, 8, 3), dtype=np.uint8)
             ds.add_frame(frame)
         ds.save_episode()
     ds.finalize()
