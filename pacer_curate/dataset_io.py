@@ -41,8 +41,8 @@ FLOAT_DTYPES = ("float16", "float32", "float64")
 STREAMED_DTYPES = ("image",)
 """Features whose columns are not read into memory with the rest (not in LeRobot): LeRobot stores ``image``
 features as encoded frames inside the data files, often most of their bytes. The curation never reads
-them; :func:`write_curated` copies them file by file from IN (v3.0 input), so a dataset of images larger
-than memory is curated in the memory of its numeric columns."""
+them; :func:`write_curated` copies them from IN one episode at a time (v3.0 input), so a dataset of images
+larger than memory is curated in the memory of its other columns."""
 SOURCE_ROW = "__pacer_source_row"
 """Hidden column of :attr:`SourceDataset.table` when columns are streamed: each row's position in IN's data
 files (read order), carried through every repair that reorders or filters rows; never written."""
@@ -421,10 +421,7 @@ def _read_v30(root: Path) -> SourceDataset:
         raise DatasetError(
             f"{root} has no data/chunk-*/file-*.parquet files; the dataset is empty or incomplete"
         )
-    features = info.get("features") if isinstance(info.get("features"), dict) else {}
-    streamed_names = {
-        k for k, ft in features.items() if isinstance(ft, dict) and ft.get("dtype") in STREAMED_DTYPES
-    }
+    streamed_names = {k for k, ft in info["features"].items() if ft["dtype"] in STREAMED_DTYPES}  # checked
     tables, schemas, files, start = [], [], [], 0
     for path in paths:
         rel = path.relative_to(root).as_posix()
@@ -543,11 +540,8 @@ def _read_rows(path: Path, lo: int, hi: int, columns: list[str]) -> pa.Table:
     try:
         with pq.ParquetFile(path) as file:
             sizes = [file.metadata.row_group(i).num_rows for i in range(file.num_row_groups)]
-            ends = np.cumsum(sizes)
-            first, last = (
-                int(np.searchsorted(ends, lo, side="right")),
-                int(np.searchsorted(ends, hi - 1, side="right")),
-            )
+            ends = np.cumsum(sizes)  # row groups first .. last hold rows lo .. hi - 1
+            first, last = np.searchsorted(ends, [lo, hi - 1], side="right").tolist()
             table = file.read_row_groups(list(range(first, last + 1)), columns=columns)
     except KeyboardInterrupt:
         raise
