@@ -967,6 +967,9 @@ bin per demo:
   kernels on these cache-sized blocks hold the GIL long enough that two threads ran no faster than one.
   The `default, --jobs 1` row of the arrays table is the same case in one process. `--engine ray` keeps it
   in the driver (`jobs=1`): forking a Ray driver is not safe.
+* **Noise.** Times on this VM vary by up to about 20% between runs of the same code (the first touch of
+  fresh memory is slow here, and the CPU share varies): the 36k-frame start-up target sits within that
+  margin of its 4 s limit, the 1M-frame ones well inside theirs.
 
 ## Where the memory goes
 
