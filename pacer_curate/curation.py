@@ -206,7 +206,7 @@ def curate_dataset(
     Raises:
         DatasetError: bad input or output location, with a one-line message naming the problem and the fix.
     """
-    import pyarrow.parquet
+    import pyarrow.parquet as pq
 
     from pacer_curate import dataset_io as io
     from pacer_curate.hub import LICENSE_FILES, curated_card
@@ -324,7 +324,7 @@ def curate_dataset(
     t_write = time.perf_counter()
     with io.atomic_directory(out_path, overwrite=overwrite) as tmp:
         (tmp / CURATION_PATH).parent.mkdir(parents=True)
-        pyarrow.parquet.write_table(res.ribbon_table(), tmp / RIBBON_PATH)
+        pq.write_table(res.ribbon_table(), tmp / RIBBON_PATH)
         written = io.write_curated(
             src, tmp, columns, extra_files=carried, link_videos=plan.link, progress=progress
         )

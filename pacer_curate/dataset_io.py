@@ -117,6 +117,10 @@ class SourceDataset:
         default_factory=dict, init=False, repr=False, compare=False
     )
     """:meth:`vector`'s arrays by key, with the table they were read from (a new table reads anew)."""
+    _row_groups: dict[str, tuple[pq.FileMetaData, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    """Footer and cumulative row-group sizes of each IN data file the writer reads streamed columns from."""
 
     @property
     def features(self) -> dict[str, dict]:
@@ -517,7 +521,7 @@ def _streamed_columns(src: SourceDataset, rows: np.ndarray) -> dict[str, pa.Chun
         f = src.input_files[int(which[group[0]])]
         local = rows[group] - f.start
         lo, hi = int(local.min()), int(local.max()) + 1
-        columns = _read_rows(src.root / f.rel_path, lo, hi, src.streamed)
+        columns = _read_rows(src, f.rel_path, lo, hi)
         if np.array_equal(local, np.arange(lo, hi)):  # a run of the file (the usual case): no copy
             pieces.append(columns)
         else:
@@ -534,22 +538,28 @@ def _streamed_columns(src: SourceDataset, rows: np.ndarray) -> dict[str, pa.Chun
     }
 
 
-def _read_rows(path: Path, lo: int, hi: int, columns: list[str]) -> pa.Table:
-    """Rows ``lo .. hi - 1`` of the parquet file ``path``, only ``columns``, reading only the row groups
-    that hold them (an episode's, in a LeRobot data file)."""
+def _read_rows(src: SourceDataset, rel: str, lo: int, hi: int) -> pa.Table:
+    """Rows ``lo .. hi - 1`` of IN's data file ``rel``, only the streamed columns, reading only the row
+    groups that hold them (an episode's, in a LeRobot data file). The file's footer is parsed once per
+    file, not once per episode (~2 ms at 1000 row groups)."""
+    path = src.root / rel
     try:
-        with pq.ParquetFile(path) as file:
-            sizes = [file.metadata.row_group(i).num_rows for i in range(file.num_row_groups)]
-            ends = np.cumsum(sizes)  # row groups first .. last hold rows lo .. hi - 1
-            first, last = np.searchsorted(ends, [lo, hi - 1], side="right").tolist()
-            table = file.read_row_groups(list(range(first, last + 1)), columns=columns)
+        if rel not in src._row_groups:
+            metadata = pq.read_metadata(path)
+            sizes = [metadata.row_group(i).num_rows for i in range(metadata.num_row_groups)]
+            src._row_groups[rel] = metadata, np.cumsum(sizes)
+        metadata, ends = src._row_groups[rel]
+        # the row groups holding rows lo and hi - 1
+        first, last = np.searchsorted(ends, [lo, hi - 1], side="right").tolist()
+        with pq.ParquetFile(path, metadata=metadata) as file:
+            table = file.read_row_groups(list(range(first, last + 1)), columns=src.streamed)
     except KeyboardInterrupt:
         raise
     except Exception as err:  # IN changed since it was read
         raise DatasetError(
             f"{path} could not be read again ({_one_line(err)}); keep IN unchanged while it is curated"
         ) from None
-    begin = int(ends[first] - sizes[first])
+    begin = int(ends[first - 1]) if first else 0
     return table.slice(lo - begin, hi - lo)
 
 
@@ -1151,8 +1161,8 @@ def write_curated(
     A column whose name exists in ``src`` replaces it in place (same arrow type); others are appended.
     Stats (global ``meta/stats.json`` and per-episode ``stats/*`` in ``meta/episodes``) are recomputed for
     every written column. Videos are hard-linked when possible (``link_videos``), else copied; missing ones
-    are reported. Streamed columns (``src.streamed``, images) are read from IN's data files as each data
-    file is written.
+    are reported. Streamed columns (``src.streamed``, images) are read from IN's data files as each
+    episode's row group is written.
     Returns ``{"videos": {"linked": n, "copied": n, "missing": [paths]}}``.
     """
     from concurrent.futures import ThreadPoolExecutor

@@ -272,10 +272,16 @@ class Scorer:
 
         self._each_block(block, len(x))
         _, _, a1, _, _, a2, dh1, dh2 = work
-        second = self.pool.submit(np.matmul, dh2.T, a1) if self.pool else None  # the largest product
-        grads = [dh1.T @ x, dh1.sum(axis=0), None, dh2.sum(axis=0), (dg @ a2)[None, :]]
-        grads[2] = second.result() if second else dh2.T @ a1
-        return [*grads, dg.sum(keepdims=True)]
+        w2_grad = self.pool.submit(np.matmul, dh2.T, a1) if self.pool else None  # the largest product
+        w1_grad = dh1.T @ x
+        return [
+            w1_grad,
+            dh1.sum(axis=0),
+            w2_grad.result() if w2_grad else dh2.T @ a1,
+            dh2.sum(axis=0),
+            (dg @ a2)[None, :],
+            dg.sum(keepdims=True),
+        ]
 
 
 class Adam:

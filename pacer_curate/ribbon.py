@@ -7,7 +7,7 @@ versions used for trust live in :mod:`pacer_curate.trust`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -64,27 +64,24 @@ class Ribbon:
 
     def to_table(self, group: int) -> pa.Table:
         """One row per bin; vector tokens as lists (the layout of ``meta/pacer/ribbon.parquet``); NaN is
-        stored as null, as pandas' ``to_parquet`` stored it (no pandas import: it costs ~0.4 s)."""
+        stored as null, as pandas' ``to_parquet`` stored it when the file was written through pandas."""
         import pyarrow as pa
 
         b = np.arange(self.bins)
-        scalars = {
+        values = {
             "group": np.full(self.bins, group, dtype=np.int64),
             "bin": b,
             "phase_lo": b / self.bins,
             "phase_hi": (b + 1) / self.bins,
-            "count": self.count,
-            "n_demos": self.n_demos,
+            **{f.name: getattr(self, f.name) for f in fields(self)},  # count .. mad, in declared order
         }
-        columns = {k: pa.array(v, from_pandas=True) for k, v in scalars.items()}
-        for name in ("alpha_a", "beta_a", "alpha_s", "beta_s", "t_a", "t_s", "mad"):
-            v = np.asarray(getattr(self, name), dtype=np.float64)
+        columns = {}
+        for name, v in values.items():
             if v.ndim == 1:
                 columns[name] = pa.array(v, from_pandas=True)
             else:  # (bins, d) as list<double> rows
-                flat = pa.array(v.reshape(-1), from_pandas=True)
                 offsets = pa.array(np.arange(self.bins + 1) * v.shape[1], pa.int32())
-                columns[name] = pa.ListArray.from_arrays(offsets, flat)
+                columns[name] = pa.ListArray.from_arrays(offsets, pa.array(v.reshape(-1), from_pandas=True))
         return pa.table(columns)
 
 
