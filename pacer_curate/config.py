@@ -294,6 +294,14 @@ class CurationConfig:
         "Tukey).",
         interval=Interval(0, 1000),
     )
+    repair_deadzone: float = param(
+        0.0,
+        "(not in the paper) Dead zone z0_r of the repair's strength alone: the label is pulled toward the "
+        "anchor by gamma = 1 - lambda_debias (1 - w_r), w_r = max(Tukey_c(max(z - z0_r, 0)), w_min), while "
+        "the trust w keeps --z-deadzone; so the repair follows the evidence from z = 0 and the weights stay "
+        "calibrated (setting it to --z-deadzone gives w_r = w, the default before 2026-12-16).",
+        interval=Interval(0, 1000),
+    )
     pace_window: int = param(
         41,
         "(not in the paper) Model each demo's own local pace before judging it: the anchor becomes "
@@ -374,6 +382,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "gain_prior": 1.0,
         "detrend_window": 0,
         "z_deadzone": 0.0,
+        "repair_deadzone": 0.0,
         "pace_window": 0,
         "baseline_exclude": 0.0,
         "z_window": 1,

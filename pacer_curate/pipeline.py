@@ -15,7 +15,7 @@ import numpy as np
 
 from pacer_curate import trust
 from pacer_curate.config import CurationConfig
-from pacer_curate.consensus import curate_consensus, uses_consensus
+from pacer_curate.consensus import consensus_weight, curate_consensus, uses_consensus
 from pacer_curate.phase import estimate_phase_report, phase_rate
 from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels, row_blocks
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
@@ -157,7 +157,10 @@ def _curate_group(
     t3 = time.perf_counter()
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
-    target = _repair(work, loo_anchor, support > 0, weight, ribbon, bin_index, tangent, cfg)
+    strength = weight  # w_r of --repair-deadzone (not in the paper): the trust itself when the zones agree
+    if cfg.repair_deadzone != cfg.z_deadzone:
+        strength = consensus_weight(np.maximum(z - cfg.repair_deadzone, 0.0), support, cfg.tukey_c, cfg.w_min)
+    target = _repair(work, loo_anchor, support > 0, strength, ribbon, bin_index, tangent, cfg)
     if pace is not None:
         np.multiply(target, pace[:, None], out=target)
     target = ema_smooth(target, weight, episode, cfg.kappa, copy=False)

@@ -33,24 +33,31 @@ def _weights(state, action, episode, config: CurationConfig, frame_index=None) -
     return curate(state, action, episode, config, frame_index=frame_index).weight
 
 
+def _clean_frames(state, action, episode, config: CurationConfig, frame_index) -> dict[str, float]:
+    """w >= 0.9 and w < 0.5 shares, and the labels' change mean ||y* - a|| / mean ||a||, on slip-free data."""
+    res = curate(state, action, episode, config, frame_index=frame_index)
+    w = res.weight
+    change = np.linalg.norm(res.target - action, axis=1).mean() / np.linalg.norm(action, axis=1).mean()
+    return {"w>=0.9": np.mean(w >= 0.9), "w<0.5": np.mean(w < 0.5), "label change": change}
+
+
 def clean_calibration(config: CurationConfig, seeds=CHECK_SEEDS, dims=(2, 7, 14, 26)) -> dict[str, dict]:
-    """Fraction of frames with w >= 0.9 (and < 0.5) on slip-free data, per generator and dimension."""
+    """Per generator and dimension, on slip-free data: the shares of frames with w >= 0.9 and w < 0.5, and
+    how much the repair moves the labels (mean ||y* - a|| over mean ||a||; do no harm: near 0)."""
     out: dict[str, dict] = {}
     for dim in dims:
-        high, low = [], []
-        for s in seeds:
-            d = project_demos(n_demos=10, dim=dim, segments_per_demo=(0, 0), seed=s)
-            w = _weights(d.state, d.action, d.episode_index, config, d.frame_index)
-            high.append(np.mean(w >= 0.9))
-            low.append(np.mean(w < 0.5))
-        out[f"synthetic.make_demos {dim}-D"] = {"w>=0.9": float(np.mean(high)), "w<0.5": float(np.mean(low))}
-        high, low = [], []
-        for s in seeds:
-            d = make_demos(Regime(dim=dim, corrupted_fraction=0.0), s)
-            w = _weights(d.state, d.action, d.episode_index, config, d.frame_index)
-            high.append(np.mean(w >= 0.9))
-            low.append(np.mean(w < 0.5))
-        out[f"regime simulator {dim}-D"] = {"w>=0.9": float(np.mean(high)), "w<0.5": float(np.mean(low))}
+        for name, make in (
+            (
+                "synthetic.make_demos",
+                lambda s, dim=dim: project_demos(n_demos=10, dim=dim, segments_per_demo=(0, 0), seed=s),
+            ),
+            ("regime simulator", lambda s, dim=dim: make_demos(Regime(dim=dim, corrupted_fraction=0.0), s)),
+        ):
+            per_seed = []
+            for s in seeds:
+                d = make(s)
+                per_seed.append(_clean_frames(d.state, d.action, d.episode_index, config, d.frame_index))
+            out[f"{name} {dim}-D"] = {k: float(np.mean([r[k] for r in per_seed])) for k in per_seed[0]}
     return out
 
 

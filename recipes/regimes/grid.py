@@ -103,7 +103,9 @@ class Row:
         if self.kind == "oracle_frames":
             return "raw actions, w = 0 on the planted slip frames and 1 elsewhere"
         opts = ", ".join(f"{k}={v!r}" for k, v in self.overrides)
-        how = {"curated": "y* and w", "weights_only": "raw actions, w", "repair_only": "y*, w = 1"}[self.kind]
+        how = {"curated": "y* and w", "weights_only": "raw actions, w", "repair_only": "y*, w = 1"}.get(
+            self.kind, f"y*, w + {self.kind.removeprefix('curated_rw')} (1 - w)"
+        )
         return (
             f"{how} of `CurationConfig.from_preset({self.preset!r}{', ' if opts else ''}{opts})`, time phase"
         )
@@ -117,6 +119,7 @@ ROWS: tuple[Row, ...] = (
     Row("Weighted-BC", "weights_only", NEW),
     Row("PACER (paper)", "curated", "paper"),
     Row("PACER (recovery)", "curated", NEW),
+    Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
     Row("recovery, phase anchor", "curated", NEW, (("anchor", "phase"),)),
     Row(
         "recovery, SC of the issue",
@@ -136,38 +139,67 @@ ROWS: tuple[Row, ...] = (
     Row("Oracle (clean frames)", "oracle_frames"),
 )
 """The rows of the benchmark. Weighted-BC uses the recovery preset's trust weights on the raw actions;
-"repair only" trains on its y* with unit weights (the policy's ``use_weights=false``)."""
+"repair only" trains on its y* with unit weights (the policy's ``use_weights=false``); "repair dead zone 2"
+is the default before 2026-12-16, whose repair strength was the trust w itself."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
     return Row(name, "curated", NEW, tuple(overrides.items()))
 
 
+def _earlier(row: Row) -> Row:
+    """``row`` as it ran before --repair-deadzone existed (the repair strength was the trust w itself)."""
+    if row.kind in ("bc", "oracle", "oracle_frames"):
+        return row
+    z0 = dict(row.overrides).get("z_deadzone", 2.0)
+    return dataclasses.replace(row, overrides=(*row.overrides, ("repair_deadzone", z0)))
+
+
 _BY_NAME = {r.name: r for r in ROWS}
 _DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
-    "dead-zone": (
-        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
-        _BY_NAME["recovery, no pooling"],
-        _DEAD_ZONE_15,
-        _variant("recovery, dead zone 1", z_deadzone=1.0),
-        _variant("recovery, z window 1", z_window=1),
-        _variant("recovery, z window 1, dead zone 1", z_window=1, z_deadzone=1.0),
-        _variant("recovery, no pace/detrend", pace_window=0, detrend_window=0),
-        _variant("recovery, windows 81", pace_window=81, detrend_window=81),
+    "dead-zone": tuple(
+        _earlier(r)
+        for r in (
+            *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
+            _BY_NAME["recovery, no pooling"],
+            _DEAD_ZONE_15,
+            _variant("recovery, dead zone 1", z_deadzone=1.0),
+            _variant("recovery, z window 1", z_window=1),
+            _variant("recovery, z window 1, dead zone 1", z_window=1, z_deadzone=1.0),
+            _variant("recovery, no pace/detrend", pace_window=0, detrend_window=0),
+            _variant("recovery, windows 81", pace_window=81, detrend_window=81),
+            _BY_NAME["Oracle (clean command)"],
+        )
+    ),
+    "repair-strength": (
+        *(
+            _BY_NAME[n]
+            for n in ("BC", "PACER (paper)", "recovery, repair dead zone 2", "recovery, no dead zone")
+        ),
+        Row("recovery, repair dead zone 2, repair only", "repair_only", NEW, (("repair_deadzone", 2.0),)),
+        _BY_NAME["PACER (recovery)"],
+        _variant("recovery, repair dead zone 1", repair_deadzone=1.0),
+        _BY_NAME["recovery, repair only"],
+        Row("recovery, weights lifted 0.5", "curated_rw0.5", NEW),
         _BY_NAME["Oracle (clean command)"],
     ),
-    "dead-zone-validation": (
-        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
-        _DEAD_ZONE_15,
-        _BY_NAME["Oracle (clean command)"],
+    "dead-zone-validation": tuple(
+        _earlier(r)
+        for r in (
+            *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, no dead zone")),
+            _DEAD_ZONE_15,
+            _BY_NAME["Oracle (clean command)"],
+        )
     ),
 }
 """Named sets of rows (``--rows``): ``report`` is the benchmark; the others are tuning runs kept so that the
 numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tuning cells and seeds
 (``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
-neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``)."""
+neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``), both with
+the repair strength of the time (:func:`_earlier`); ``repair-strength`` the tuning run that gave the repair
+its own dead zone (``--tune --rows repair-strength --no-checks``)."""
 
 
 def _code_version() -> str:

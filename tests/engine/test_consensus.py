@@ -204,9 +204,13 @@ def test_default_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed
     )
     assert np.mean(res.weight >= 0.9) >= 0.95
     change = np.linalg.norm(res.target - d.action, axis=1) / np.median(np.linalg.norm(d.action, axis=1))
-    assert np.median(change) < 1e-12 and np.mean(change > 0.05) < 0.05  # labels kept where trusted
+    # labels nearly kept: the repair follows z from 0 (--repair-deadzone 0), so the median frame moves by
+    # < 0.1% of a typical speed, the mean by < 2.5% and < 10% of frames by more than 10% (14-26-D: 1-6%)
+    assert np.median(change) < 1e-3 and np.mean(change) < 0.025 and np.mean(change > 0.1) < 0.1
     paper = curate(d.state, d.action, d.episode_index, CurationConfig.from_preset("paper", phase=TIME))
     assert np.mean(paper.weight >= 0.9) < 0.8  # the property is the new default's, not the paper's
+    paper_change = np.linalg.norm(paper.target - d.action, axis=1).mean()
+    assert paper_change > 3 * np.linalg.norm(res.target - d.action, axis=1).mean()
 
 
 def test_default_does_not_flag_real_like_recordings(seed: int) -> None:
@@ -245,3 +249,24 @@ def test_temporal_pooling_downweights_a_slip_as_a_whole_and_ignores_an_isolated_
     assert per_frame[spike] < 0.5  # without pooling the isolated frame is flagged
     # and the weights along the segment do not swing from frame to frame
     assert np.max(np.abs(np.diff(pooled[seg]))) < 0.5
+
+
+def test_repair_follows_the_evidence_below_the_dead_zone_and_leaves_the_trust_alone(seed: int) -> None:
+    """--repair-deadzone 0 (the default) repairs mild slips further than the trust's dead zone would, with
+    the same weights and clean labels almost unchanged; setting it to --z-deadzone gives back the strength
+    w_r = w (labels of trusted frames exactly as recorded)."""
+    d = make_demos(n_demos=10, dim=3, seed=seed, magnitude=0.2)  # slips of 0.2x the speed: z ~ 1-4
+    kw = dict(frame_index=d.frame_index)
+    new = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME), **kw)
+    old = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_deadzone=2.0), **kw)
+    np.testing.assert_array_equal(new.weight, old.weight)  # the trust is not the repair's business
+    slip, speed = d.corrupted, np.linalg.norm(d.action, axis=1).mean()
+    err_new = np.linalg.norm(new.target - d.clean_action, axis=1)
+    err_old = np.linalg.norm(old.target - d.clean_action, axis=1)
+    assert err_new[slip].mean() < 0.9 * err_old[slip].mean()
+    assert err_new[~slip].mean() < err_old[~slip].mean() + 0.01 * speed
+    untouched = new.z == 0  # no evidence, no repair
+    np.testing.assert_allclose(new.target[untouched], d.action[untouched], rtol=0, atol=1e-15)
+    kept = old.weight == 1.0
+    np.testing.assert_allclose(old.target[kept], d.action[kept], rtol=0, atol=1e-15)
+    assert np.abs(new.target[kept] - d.action[kept]).max() > 1e-3 * speed  # the default moves some a little

@@ -7,6 +7,9 @@ in the same commit, saying why.
 Re-recorded since: the two learned-phase hashes (``learned`` and the embedded demo), when the learned phase
 moved from torch to a numpy MLP (issue 12: a curation process imports no torch; other floats, the same
 loss, optimiser and seed handling). Every time-phase and default hash is unchanged.
+
+Re-recorded on 2026-12-16: the two default hashes, when the default's repair got its own dead zone
+(``repair_deadzone=0``, docs/results/regimes.md); ``repair_deadzone=2`` reproduces the old hash.
 """
 
 from __future__ import annotations
@@ -43,8 +46,10 @@ ENGINE_CASES = {
 
 
 DEFAULT_CASES = {  # the default (not in the paper: consensus.py), pinned when it became the default
-    "default_time": (dict(bins=16), "ec5597f7b8ae073c"),
-    "default_time_vote_subset": (dict(bins=16, align_max_demos=2), "421453d884d79e10"),
+    "default_time": (dict(bins=16), "ab08ad130a868719"),
+    "default_time_vote_subset": (dict(bins=16, align_max_demos=2), "0d9c9b3a8d32b0b7"),
+    # the default before --repair-deadzone 0 (its repair strength was the trust): the hashes of that time
+    "default_time_repair_deadzone_2": (dict(bins=16, repair_deadzone=2.0), "ec5597f7b8ae073c"),
 }
 
 
