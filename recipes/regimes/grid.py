@@ -185,6 +185,17 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
         Row("recovery, weights lifted 0.5", "curated_rw0.5", NEW),
         _BY_NAME["Oracle (clean command)"],
     ),
+    "repair-only-validation": tuple(
+        _BY_NAME[n]
+        for n in (
+            "BC",
+            "PACER (paper)",
+            "PACER (recovery)",
+            "recovery, repair dead zone 2",
+            "recovery, repair only",
+            "Oracle (clean command)",
+        )
+    ),
     "dead-zone-validation": tuple(
         _earlier(r)
         for r in (
@@ -199,7 +210,9 @@ numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tu
 (``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
 neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``), both with
 the repair strength of the time (:func:`_earlier`); ``repair-strength`` the tuning run that gave the repair
-its own dead zone (``--tune --rows repair-strength --no-checks``)."""
+its own dead zone (``--tune --rows repair-strength --no-checks``), ``repair-only-validation`` the default
+against unit weights on its repaired labels with seeds that no other run used
+(``--rows repair-only-validation --seeds 6 7 8 --no-checks``)."""
 
 
 def _code_version() -> str:
