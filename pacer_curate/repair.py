@@ -1,6 +1,7 @@
 """Stage 4: pseudo-labels y* that repair each action toward the consensus (paper Sec. 3.5, PSEUDOLABEL).
 
-Steps, all vectorised over frames:
+Steps, all vectorised over frames (w is the repair's strength: the trust itself in the paper; the default's
+w_r of ``--repair-deadzone``, pipeline._curate_group, is not in the paper):
   1. debias      y1 = gamma a + (1 - gamma) alpha_a^(-i)[b],  gamma = 1 - lambda_debias (1 - w)
   2-3. sideways  y2 = y1_par + (1 - rho) y1_perp about the unit ribbon direction t_dir[b],
                  rho = rho_0 (1 - w) 1{state tangent}
@@ -71,7 +72,8 @@ def pseudo_labels(
     """Steps 1-4 for every frame.
 
     Args:
-        action: (N, d) raw labels a; anchor: (N, d) alpha_a^(-i)[b]; weight: (N,) trust w.
+        action: (N, d) raw labels a; anchor: (N, d) alpha_a^(-i)[b]; weight: (N,) repair strength w (the
+            trust, or w_r of ``--repair-deadzone``).
         direction: (N, d) unit t_dir[b] per frame (a zero row disables the sideways step for that frame).
         beta: (N,) consensus speed beta_a[b] per frame.
         state_tangent: the indicator 1{state tangent available}; without it rho = 0 (as in the paper).
