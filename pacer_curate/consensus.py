@@ -786,9 +786,12 @@ def state_consensus(
     return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain)
 
 
-def consensus_weight(z: np.ndarray, support: np.ndarray, tukey_c: float, w_min: float) -> np.ndarray:
-    """w = max(Tukey_c(z), w_min) where other demos reach the bin, else 1 (Sec. 3.4 with the new z)."""
-    return np.where(support > 0, tukey_weight(z, tukey_c, w_min), 1.0)
+def consensus_weight(
+    z: np.ndarray, support: np.ndarray, tukey_c: float, w_min: float, deadzone: float = 0.0
+) -> np.ndarray:
+    """w = max(Tukey_c(max(z - deadzone, 0)), w_min) where other demos reach the bin, else 1 (Sec. 3.4; the
+    dead zone is not in the paper). The trust uses --z-deadzone, the repair's strength --repair-deadzone."""
+    return np.where(support > 0, tukey_weight(np.maximum(z - deadzone, 0.0), tukey_c, w_min), 1.0)
 
 
 def bin_count(bin_index: np.ndarray, bins: int) -> int:
@@ -852,7 +855,5 @@ def curate_consensus(
         loo_fn=loo_fn,
         jobs=jobs,
     )
-    con.weight = consensus_weight(
-        np.maximum(con.z - cfg.z_deadzone, 0.0), con.support, cfg.tukey_c, cfg.w_min
-    )
+    con.weight = consensus_weight(con.z, con.support, cfg.tukey_c, cfg.w_min, cfg.z_deadzone)
     return con

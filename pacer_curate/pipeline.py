@@ -26,7 +26,6 @@ from pacer_curate.trust import (
     loo_statistics,
     pooled_statistics,
     robust_z,
-    tukey_weight,
     widen_support,
 )
 
@@ -153,13 +152,13 @@ def _curate_group(
             residual[rows] = np.where(support[rows] > 0, r, 0.0)
         z = robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score)
         z = np.where(support > 0, z, 0.0)
-        weight = np.where(support > 0, tukey_weight(z, cfg.tukey_c, cfg.w_min), 1.0)
+        weight = consensus_weight(z, support, cfg.tukey_c, cfg.w_min)
     t3 = time.perf_counter()
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
     strength = weight  # w_r of --repair-deadzone (not in the paper): the trust itself when the zones agree
     if cfg.repair_deadzone != cfg.z_deadzone:
-        strength = consensus_weight(np.maximum(z - cfg.repair_deadzone, 0.0), support, cfg.tukey_c, cfg.w_min)
+        strength = consensus_weight(z, support, cfg.tukey_c, cfg.w_min, cfg.repair_deadzone)
     target = _repair(work, loo_anchor, support > 0, strength, ribbon, bin_index, tangent, cfg)
     if pace is not None:
         np.multiply(target, pace[:, None], out=target)

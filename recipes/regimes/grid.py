@@ -151,8 +151,10 @@ def _earlier(row: Row) -> Row:
     """``row`` as it ran before --repair-deadzone existed (the repair strength was the trust w itself)."""
     if row.kind in ("bc", "oracle", "oracle_frames"):
         return row
-    z0 = dict(row.overrides).get("z_deadzone", 2.0)
-    return dataclasses.replace(row, overrides=(*row.overrides, ("repair_deadzone", z0)))
+    cfg = row.config()  # the trust's dead zone of the row's own preset and overrides
+    if cfg.repair_deadzone == cfg.z_deadzone:
+        return row
+    return dataclasses.replace(row, overrides=(*row.overrides, ("repair_deadzone", cfg.z_deadzone)))
 
 
 _BY_NAME = {r.name: r for r in ROWS}

@@ -48,8 +48,8 @@ CHECK_TABLES: tuple[tuple[str, str, str, Callable[[dict], str]], ...] = (
         "data",
         "Clean data (no slips): fraction of frames with w >= 0.9 (target >= 0.95), time phase; "
         "`synthetic.make_demos` is the project's generator (10 demos, seeds 11-13), `regime simulator` this "
-        "recipe's (base cell without slips). In brackets: how far the repair moves the labels, mean "
-        "||y* - a|| / mean ||a|| (do no harm: near 0).",
+        "recipe's (base cell without slips). In brackets, where the run measured it: how far the repair "
+        "moves the labels, mean ||y* - a|| / mean ||a|| (do no harm: near 0).",
         lambda c: f"{c['w>=0.9']:.3f}" + (f" ({c['label change']:.3f})" if "label change" in c else ""),
     ),
     (

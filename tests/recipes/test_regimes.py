@@ -139,6 +139,19 @@ def test_every_row_set_names_its_rows_once_and_builds_valid_configs() -> None:
                 assert r.config().phase.method == "time"  # validated on construction
 
 
+def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
+    """Rows of the runs made before --repair-deadzone existed repair with w_r = w (z0_r = each row's z0)."""
+    from recipes.regimes.grid import ROW_SETS
+
+    for name in ("dead-zone", "dead-zone-validation"):
+        for r in ROW_SETS[name]:
+            if r.kind not in ("bc", "oracle", "oracle_frames"):
+                cfg = r.config()
+                assert cfg.repair_deadzone == cfg.z_deadzone, (name, r.name)
+    paper = next(r for r in ROW_SETS["dead-zone"] if r.name == "PACER (paper)")
+    assert paper.overrides == ()  # the paper preset is left as it is
+
+
 def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
     out, raw = tmp_path / "regimes.md", tmp_path / "regimes.json"
     cmd = [
