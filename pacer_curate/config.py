@@ -413,6 +413,22 @@ def _merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def repaired_labels_need_weights(hyperparameters: dict[str, Any]) -> bool:
+    """Whether a policy trained on ``pacer.action`` should also weight its loss by ``pacer.weight``.
+
+    The paper trains w * Huber(f(x) - y*) (Sec. 3.5) on labels it pulls only part of the way to the anchor
+    (``lambda_debias = 0.5``): a distrusted label is still half the operator's slip, so its weight matters.
+    When the repair replaces distrusted labels outright (``lambda_debias = 1``, the default; not in the paper)
+    the label of a down-weighted frame is the consensus command at that state, often the correction back to
+    the path, and weighting it down again throws that correction away. On the regime benchmark unit weights
+    on the default's labels beat the weighted loss on every seed set (docs/results/regimes.md), so this is
+    what ``--policy.type=pacer`` does when ``use_weights`` is left unset. ``hyperparameters`` is a
+    curation.json's ``hyperparameters`` (or :meth:`CurationConfig.to_dict`); a record without
+    ``lambda_debias`` keeps the weights.
+    """
+    return float(hyperparameters.get("lambda_debias", 0.0)) < 1.0
+
+
 # ----------------------------------------------------------------------------------- declarations, checks
 
 

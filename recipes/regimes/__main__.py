@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         if args.rows != "report":  # a tuning set: is each variant still calibrated on clean data?
             configs.update(
-                {r.name: r.config() for r in rows if r.kind == "curated" and r.name not in configs}
+                {r.name: r.config() for r in rows if r.kind in ("pacer", "curated") and r.name not in configs}
             )
         checks = run_checks(configs, quick=args.quick)
         checks["seconds"] = time.time() - t1

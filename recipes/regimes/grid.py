@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pacer_curate.config import CurationConfig
+from pacer_curate.config import CurationConfig, repaired_labels_need_weights
 from pacer_curate.metrics import detection_metrics
 from pacer_curate.pipeline import curate
 
@@ -86,7 +86,7 @@ class Row:
     """One method: ``kind`` says where labels and weights come from; ``config`` the curation options."""
 
     name: str
-    kind: str  # bc | oracle | oracle_frames | curated | weights_only | repair_only
+    kind: str  # bc | oracle | oracle_frames | pacer | curated | weights_only | repair_only
     preset: str = "default"
     overrides: tuple[tuple[str, Any], ...] = ()
 
@@ -103,9 +103,12 @@ class Row:
         if self.kind == "oracle_frames":
             return "raw actions, w = 0 on the planted slip frames and 1 elsewhere"
         opts = ", ".join(f"{k}={v!r}" for k, v in self.overrides)
-        how = {"curated": "y* and w", "weights_only": "raw actions, w", "repair_only": "y*, w = 1"}.get(
-            self.kind, f"y*, w + {self.kind.removeprefix('curated_rw')} (1 - w)"
-        )
+        how = {
+            "pacer": "y* with the policy's default weights (w for the paper, 1 for the default)",
+            "curated": "y* and w",
+            "weights_only": "raw actions, w",
+            "repair_only": "y*, w = 1",
+        }.get(self.kind, f"y*, w + {self.kind.removeprefix('curated_rw')} (1 - w)")
         return (
             f"{how} of `CurationConfig.from_preset({self.preset!r}{', ' if opts else ''}{opts})`, time phase"
         )
@@ -117,38 +120,47 @@ NEW = "recovery"
 ROWS: tuple[Row, ...] = (
     Row("BC", "bc"),
     Row("Weighted-BC", "weights_only", NEW),
-    Row("PACER (paper)", "curated", "paper"),
-    Row("PACER (recovery)", "curated", NEW),
+    Row("PACER (paper)", "pacer", "paper"),
+    Row("PACER (recovery)", "pacer", NEW),
+    Row("recovery, weighted loss", "curated", NEW),
     Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
-    Row("recovery, phase anchor", "curated", NEW, (("anchor", "phase"),)),
+    Row("recovery, phase anchor", "pacer", NEW, (("anchor", "phase"),)),
     Row(
         "recovery, SC of the issue",
-        "curated",
+        "pacer",
         NEW,
         (("align", "bin"), ("gain_fit", "level"), ("gain_ridge", 0.1)),
     ),
-    Row("recovery, no dead zone", "curated", NEW, (("z_deadzone", 0.0),)),
+    Row("recovery, no dead zone", "pacer", NEW, (("z_deadzone", 0.0),)),
     Row(
         "recovery, no pooling",
-        "curated",
+        "pacer",
         NEW,
         (("z_window", 1), ("pace_window", 0), ("detrend_window", 0), ("z_deadzone", 0.0)),
     ),
-    Row("recovery, repair only", "repair_only", NEW),
     Row("Oracle (clean command)", "oracle"),
     Row("Oracle (clean frames)", "oracle_frames"),
 )
-"""The rows of the benchmark. Weighted-BC uses the recovery preset's trust weights on the raw actions;
-"repair only" trains on its y* with unit weights (the policy's ``use_weights=false``); "repair dead zone 2"
-is the default before 2026-12-16, whose repair strength was the trust w itself."""
+"""The rows of the benchmark. The PACER rows and the ablations train as ``--policy.type=pacer`` does by
+default: y* with the weights the curation asks for (:func:`pacer_curate.config.repaired_labels_need_weights`:
+w for the paper, unit weights for the default). Weighted-BC uses the recovery preset's trust weights on the
+raw actions; "weighted loss" trains the default's y* with w (``--policy.use_weights=true``, the default
+before 2026-12-17); "repair dead zone 2" is the default before 2026-12-16 (its repair strength was the
+trust w itself, and its loss weighted by w)."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
     return Row(name, "curated", NEW, tuple(overrides.items()))
 
 
+def _weighted(row: Row) -> Row:
+    """``row`` as it trained before 2026-12-17, when the pacer policy always weighted its loss by w."""
+    return dataclasses.replace(row, kind="curated") if row.kind == "pacer" else row
+
+
 def _earlier(row: Row) -> Row:
     """``row`` as it ran before --repair-deadzone existed (the repair strength was the trust w itself)."""
+    row = _weighted(row)
     if row.kind in ("bc", "oracle", "oracle_frames"):
         return row
     cfg = row.config()  # the trust's dead zone of the row's own preset and overrides
@@ -158,6 +170,8 @@ def _earlier(row: Row) -> Row:
 
 
 _BY_NAME = {r.name: r for r in ROWS}
+_REPAIR_ONLY = Row("recovery, repair only", "repair_only", NEW)
+_WEIGHTED_NEW = dataclasses.replace(_BY_NAME["PACER (recovery)"], kind="curated")
 _DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
@@ -177,26 +191,22 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
     ),
     "repair-strength": (
         *(
-            _BY_NAME[n]
+            _weighted(_BY_NAME[n])
             for n in ("BC", "PACER (paper)", "recovery, repair dead zone 2", "recovery, no dead zone")
         ),
         Row("recovery, repair dead zone 2, repair only", "repair_only", NEW, (("repair_deadzone", 2.0),)),
-        _BY_NAME["PACER (recovery)"],
+        _WEIGHTED_NEW,
         _variant("recovery, repair dead zone 1", repair_deadzone=1.0),
-        _BY_NAME["recovery, repair only"],
+        _REPAIR_ONLY,
         Row("recovery, weights lifted 0.5", "curated_rw0.5", NEW),
         _BY_NAME["Oracle (clean command)"],
     ),
-    "repair-only-validation": tuple(
-        _BY_NAME[n]
-        for n in (
-            "BC",
-            "PACER (paper)",
-            "PACER (recovery)",
-            "recovery, repair dead zone 2",
-            "recovery, repair only",
-            "Oracle (clean command)",
-        )
+    "repair-only-validation": (
+        *(_weighted(_BY_NAME[n]) for n in ("BC", "PACER (paper)")),
+        _WEIGHTED_NEW,
+        _BY_NAME["recovery, repair dead zone 2"],
+        _REPAIR_ONLY,
+        _BY_NAME["Oracle (clean command)"],
     ),
     "dead-zone-validation": tuple(
         _earlier(r)
@@ -214,7 +224,8 @@ neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 
 the repair strength of the time (:func:`_earlier`); ``repair-strength`` the tuning run that gave the repair
 its own dead zone (``--tune --rows repair-strength --no-checks``), ``repair-only-validation`` the default
 against unit weights on its repaired labels with seeds that no other run used
-(``--rows repair-only-validation --seeds 6 7 8 --no-checks``)."""
+(``--rows repair-only-validation --seeds 6 7 8 --no-checks``); these sets train with the weights of their
+time (:func:`_weighted`), so their "PACER (recovery)" is today's "recovery, weighted loss"."""
 
 
 def _code_version() -> str:
@@ -266,7 +277,7 @@ def labels_for(
         lift = float(row.kind[len("curated_rw") :])
         w = cur["weight"] + (1 - cur["weight"]) * lift
         return {"label": cur["target"], "weight": w, "curated": cur["target"], "w": cur["weight"]}
-    if row.kind == "repair_only":
+    if row.kind == "repair_only" or (row.kind == "pacer" and not repaired_labels_need_weights(cfg.to_dict())):
         return {"label": cur["target"], "weight": np.ones(n), "curated": cur["target"], "w": cur["weight"]}
     return {"label": cur["target"], "weight": cur["weight"], "curated": cur["target"], "w": cur["weight"]}
 

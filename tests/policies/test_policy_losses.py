@@ -1,5 +1,7 @@
 """In-process checks of the policy losses, built the way lerobot-train builds them (fast)."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -86,6 +88,48 @@ def test_pacer_with_unit_weights_and_raw_targets_equals_bc(tmp_path, demos):
     loss_bc, _ = bc.forward(batch)
     torch.testing.assert_close(loss_pacer, loss_bc)
     torch.testing.assert_close(_grads(pacer, batch), _grads(bc, batch))
+
+
+def _with_record(root, lambda_debias: float | None):
+    """`root` with a meta/pacer/curation.json whose hyperparameters carry `lambda_debias`."""
+    from pacer_curate.schema import CURATION_PATH
+
+    hyperparameters = {} if lambda_debias is None else {"lambda_debias": lambda_debias}
+    (root / CURATION_PATH).parent.mkdir(parents=True, exist_ok=True)
+    (root / CURATION_PATH).write_text(json.dumps({"hyperparameters": hyperparameters}))
+    return root
+
+
+@pytest.mark.parametrize(
+    ("lambda_debias", "overrides", "weighted"),
+    [
+        (1.0, {}, False),  # the default curation: its distrusted labels were replaced outright
+        (0.5, {}, True),  # --preset paper: half-repaired labels keep the paper's weighted loss
+        (None, {}, True),  # a record without the constant keeps the weights
+        (1.0, {"use_weights": True}, True),  # an explicit choice wins
+        (0.5, {"use_weights": False}, False),
+        (1.0, {"use_repaired_targets": False}, True),  # raw targets are always weighted
+    ],
+)
+def test_unset_use_weights_follows_the_curation_record(tmp_path, demos, lambda_debias, overrides, weighted):
+    weight = np.where(demos.corrupted, 0.05, 1.0)
+    root = _with_record(write_dataset(tmp_path / "ds", demos, weight=weight), lambda_debias)
+    policy, batch, _ = build_in_process(root, "pacer", **overrides)
+    assert policy.config.use_weights is weighted  # resolved, so the checkpoint's config says what ran
+    got, _ = policy.labels.gather(batch)
+    if weighted:
+        torch.testing.assert_close(got.double(), torch.from_numpy(weight)[batch["index"].long()])
+    else:
+        assert got is None
+    _, info = policy.forward(batch)
+    assert ("mean_weight" in info) is weighted
+
+
+def test_unset_use_weights_without_a_curation_record_keeps_the_weights(curated_root):
+    policy, batch, _ = build_in_process(curated_root, "pacer")
+    assert policy.config.use_weights is True
+    got, _ = policy.labels.gather(batch)
+    assert float(got.min()) < 0.5
 
 
 @pytest.mark.parametrize("policy_type", TYPES)

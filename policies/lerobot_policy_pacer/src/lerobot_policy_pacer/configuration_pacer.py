@@ -148,15 +148,20 @@ class PacerMlpConfig(PacerBaseConfig):
 class PacerConfig(PacerMlpConfig):
     """`pacer`: L = (1/B) sum_i w_i * Huber(f(x_i) - y*_i) (Sec. 3.5).
 
-    w = `pacer.weight`, y* = `pacer.action` (normalised with the `action` statistics), the Huber loss
+    w = `pacer.weight` or 1, y* = `pacer.action` (normalised with the `action` statistics), the Huber loss
     averaged over action dimensions in normalised units.
 
     Args:
-        use_weights: weight frames by `pacer.weight` (False: unit weights; ablation).
+        use_weights: weight frames by `pacer.weight` (True, the paper) or not (False). Unset (None), the
+            training dataset's curation decides (not in the paper): unit weights on labels that the repair
+            replaced outright (the default curation, whose distrusted labels are already the consensus's
+            corrective commands), `pacer.weight` otherwise (`--preset paper`, raw targets, no
+            curation.json); see `pacer_curate.config.repaired_labels_need_weights`. The checkpoint's
+            config records the resolved value.
         use_repaired_targets: regress `pacer.action` (False: the raw `action`; ablation).
     """
 
-    use_weights: bool = True
+    use_weights: bool | None = None
     use_repaired_targets: bool = True
 
 

@@ -1,7 +1,7 @@
 """The five policies of the plugin (LeRobot resolves `<Name>Policy` here from `<Name>Config`).
 
     WeightedMlpPolicy          MLP, loss (1/B) sum_i w_i Huber(f(x_i) - y_i); subclasses pick w and y
-    +-- PacerPolicy            pacer:       w = pacer.weight, y = pacer.action (Sec. 3.5)
+    +-- PacerPolicy            pacer:       w = pacer.weight or 1 (use_weights), y = pacer.action (Sec. 3.5)
     +-- PacerBcPolicy          pacer_bc:    w = 1, y = action (Appendix A.1)
     +-- PacerWbcPolicy         pacer_wbc:   w = per-demo 1 - corruption mass, y = action (Appendix A.1)
     PacerBcrnnPolicy           pacer_bcrnn: GRU over state windows, MSE (Appendix A.1)
@@ -11,7 +11,10 @@ Every `forward(batch, reduction)` returns the (B,) per-sample losses for `reduct
 `lerobot-train --sample_weighting.*` calls) and their mean for `reduction="mean"`.
 """
 
+import json
+import logging
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,7 +24,8 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
-from pacer_curate.schema import CORRUPTED, TARGET, WEIGHT
+from pacer_curate.config import repaired_labels_need_weights
+from pacer_curate.schema import CORRUPTED, CURATION_PATH, TARGET, WEIGHT
 
 from .configuration_pacer import (
     PacerBcConfig,
@@ -168,6 +172,30 @@ class WeightedMlpPolicy(PolicyConstruction, PreTrainedPolicy):
         return self.labels.gather(batch)
 
 
+def weights_by_default(dataset_meta: Any, use_repaired_targets: bool) -> bool:
+    """`use_weights` of `pacer` left unset: weight by `pacer.weight` unless the curation says not to.
+
+    Raw targets always keep the weights. Repaired targets keep them unless the dataset's curation record
+    (meta/pacer/curation.json) shows a repair that replaced distrusted labels outright, the default
+    (:func:`pacer_curate.config.repaired_labels_need_weights`; `--preset paper` keeps the weights).
+    """
+    if not use_repaired_targets:
+        return True
+    record = Path(dataset_meta.root) / CURATION_PATH
+    if not record.is_file():
+        logging.info("pacer: no %s, so the loss is weighted by %s", record, WEIGHT)
+        return True
+    hyperparameters = json.loads(record.read_text()).get("hyperparameters", {})
+    weighted = repaired_labels_need_weights(hyperparameters)
+    logging.info(
+        "pacer: %s (lambda_debias = %s in %s); pass --policy.use_weights=true/false to choose",
+        f"loss weighted by {WEIGHT}" if weighted else f"unit weights on the repaired {TARGET}",
+        hyperparameters.get("lambda_debias"),
+        record,
+    )
+    return weighted
+
+
 class PacerPolicy(WeightedMlpPolicy):
     """L = (1/B) sum_i w_i * Huber(f(x_i) - y*_i) (paper Sec. 3.5), y* normalised like the action."""
 
@@ -176,13 +204,16 @@ class PacerPolicy(WeightedMlpPolicy):
 
     @property
     def needs_labels(self) -> bool:
-        return self.config.use_weights or self.config.use_repaired_targets
+        return self.config.use_weights is not False or self.config.use_repaired_targets
 
     @property
     def trains_on_repaired_targets(self) -> bool:
         return True
 
     def frame_labels(self, dataset_meta: Any, dataset_stats: Any) -> Labels:
+        if self.config.use_weights is None:
+            # Resolved once, on the training dataset, and kept in the config the checkpoint saves.
+            self.config.use_weights = weights_by_default(dataset_meta, self.config.use_repaired_targets)
         columns = ([WEIGHT] if self.config.use_weights else []) + (
             [TARGET] if self.config.use_repaired_targets else []
         )
