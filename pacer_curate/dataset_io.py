@@ -838,7 +838,7 @@ def _v30_info(info: dict) -> dict:
     info["data_path"] = DATA_PATH
     has_video = any(ft["dtype"] == "video" for ft in info["features"].values())
     info["video_path"] = VIDEO_PATH if has_video or info.get("video_path") else None
-    info["fps"] = int(info["fps"])
+    info["fps"] = int(info["fps"])  # a whole number: validate.check_info refuses any other
     for ft in info["features"].values():
         if ft["dtype"] != "video":
             ft["fps"] = info["fps"]

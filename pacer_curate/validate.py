@@ -94,8 +94,9 @@ def check_info(info: Any, path: Path, version: str) -> list[str]:
     """Check the fields of ``meta/info.json`` that reading needs; repair in place what has a safe default.
 
     Refused: not an object, no ``features``, a feature without a dtype or with a bad shape, a missing or
-    non-positive ``fps``, a bad ``chunks_size``. Repaired (one warning each): a missing ``chunks_size`` and
-    missing or non-positive ``data_files_size_in_mb`` / ``video_files_size_in_mb`` (LeRobot's defaults).
+    non-positive ``fps`` (or, for v2.1, one that is not a whole number), a bad ``chunks_size``. Repaired
+    (one warning each): a missing ``chunks_size`` and missing or non-positive ``data_files_size_in_mb`` /
+    ``video_files_size_in_mb`` (LeRobot's defaults).
     """
     if not isinstance(info, dict):
         raise refusal(
@@ -121,6 +122,12 @@ def check_info(info: Any, path: Path, version: str) -> list[str]:
     if not _is_positive_number(fps):
         what = "has no fps" if "fps" not in info else f"fps is {short(fps)}, not a positive number"
         raise refusal(path, what, 'set "fps" to the recording rate in frames per second, e.g. "fps": 30')
+    if version != V30 and isinstance(fps, float) and not fps.is_integer():  # OUT is v3.0: integer fps
+        raise refusal(
+            path,
+            f"fps is {short(fps)}, not a whole number, and a LeRobot v3.0 OUT stores an integer fps",
+            "set it to the nominal whole rate if the timestamps follow it (e.g. 30 for 29.97), else resample",
+        )
     if "chunks_size" not in info:
         info["chunks_size"] = DEFAULT_CHUNK_SIZE
         warnings.append(f"{path}: chunks_size is missing; using LeRobot's default {DEFAULT_CHUNK_SIZE}")

@@ -15,8 +15,10 @@ ROWS_TEXT = (
     "Rows: *PACER (paper)* is the paper's math (`pacer-curate --preset paper`: Sec. 3.2-3.5 with Table 3's "
     "constants, the learned state-only phase); *PACER (default)* is this project's default curation (plain "
     "`pacer-curate IN OUT`, not in the paper: a state-conditioned anchor, temporally pooled and calibrated "
-    "consensus and `--phase-method auto`, see docs/method.md). Both train the same `pacer` policy. The "
-    "baselines train on the raw `action` of the same dataset."
+    "consensus and `--phase-method auto`, see docs/method.md). Both train `--policy.type=pacer` with its "
+    "defaults, which weight the loss by `pacer.weight` on the paper curation and use unit weights on the "
+    "default's repaired labels (docs/policies.md). The baselines train on the raw `action` of the same "
+    "dataset."
 )
 PAPER = {  # Table 2 of the paper: (RMSE mean, std, CI), (MaxDev mean, std, CI)
     "BC": ((0.1733, 0.0166, 0.0188), (0.3239, 0.0297, 0.0336)),

@@ -208,6 +208,14 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
         _REPAIR_ONLY,
         _BY_NAME["Oracle (clean command)"],
     ),
+    "baseline-exclude": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        *(
+            Row(f"recovery, baseline exclude {z:g}", "pacer", NEW, (("baseline_exclude", z),))
+            for z in (3.0, 6.0, 10.0)
+        ),
+        _BY_NAME["Oracle (clean command)"],
+    ),
     "dead-zone-validation": tuple(
         _earlier(r)
         for r in (

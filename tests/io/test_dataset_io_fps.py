@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 from _cli_utils import VIDEO_KEY, write_v21_dataset
 
 from pacer_curate import dataset_io as io
@@ -60,3 +61,18 @@ def test_pacer_features_carry_no_fps_when_the_input_features_carry_none(bases, t
     assert not any("fps" in ft for ft in src.features.values())
     features = curated_features(src, tmp_path / "out")
     assert not any("fps" in features[name] for name in (*PACER_COLUMNS, RAW))
+
+
+def test_a_v21_input_with_a_fractional_fps_is_refused_naming_the_file_and_the_fix(tmp_path):
+    root = write_v21_dataset(tmp_path / "v21", n_episodes=2)
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["fps"] = 29.97
+    info_path.write_text(json.dumps(info))
+    before = info_path.read_bytes()
+    with pytest.raises(io.DatasetError, match=r"info\.json.*fps is 29\.97, not a whole number.*nominal"):
+        io.read_dataset(root)
+    assert info_path.read_bytes() == before  # IN is never modified
+    info["fps"] = 30.0  # a whole number written as a float is fine
+    info_path.write_text(json.dumps(info))
+    assert io.read_dataset(root).fps == 30.0

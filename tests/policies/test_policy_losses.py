@@ -125,6 +125,17 @@ def test_unset_use_weights_follows_the_curation_record(tmp_path, demos, lambda_d
     assert ("mean_weight" in info) is weighted
 
 
+def test_an_unreadable_curation_record_is_refused_naming_the_file_and_the_choice(tmp_path, demos):
+    from pacer_curate.schema import CURATION_PATH
+
+    root = _with_record(write_dataset(tmp_path / "ds", demos), 1.0)
+    (root / CURATION_PATH).write_text("{not json")
+    with pytest.raises(ValueError, match=r"curation\.json has no readable 'hyperparameters'.*use_weights"):
+        build_in_process(root, "pacer")
+    policy, _, _ = build_in_process(root, "pacer", use_weights=True)  # an explicit choice never reads it
+    assert policy.config.use_weights is True
+
+
 def test_unset_use_weights_without_a_curation_record_keeps_the_weights(curated_root):
     policy, batch, _ = build_in_process(curated_root, "pacer")
     assert policy.config.use_weights is True

@@ -152,6 +152,25 @@ def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
     assert paper.overrides == ()  # the paper preset is left as it is
 
 
+def test_pacer_rows_train_with_the_weights_the_policy_would_use() -> None:
+    """ "pacer" rows: unit weights on the default's y* (as --policy.type=pacer with use_weights unset), w on
+    the paper's; "curated" rows always w; earlier tuning sets keep the weighted loss of their time."""
+    from recipes.regimes.grid import ROW_SETS, ROWS, labels_for
+
+    demos = make_demos(Regime("tiny", n_demos=5), seed=0)
+    by_name = {r.name: r for r in ROWS}
+    cache: dict = {}
+    default = labels_for(by_name["PACER (recovery)"], demos, cache, None, "k")
+    weighted = labels_for(by_name["recovery, weighted loss"], demos, cache, None, "k")
+    paper = labels_for(by_name["PACER (paper)"], demos, cache, None, "k")
+    np.testing.assert_array_equal(default["label"], weighted["label"])
+    assert np.all(default["weight"] == 1.0) and weighted["weight"].min() < 0.5
+    np.testing.assert_array_equal(paper["weight"], paper["w"])
+    assert paper["weight"].min() < 0.5
+    for name in ("repair-strength", "repair-only-validation", "dead-zone", "dead-zone-validation"):
+        assert all(r.kind != "pacer" for r in ROW_SETS[name]), name
+
+
 def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
     out, raw = tmp_path / "regimes.md", tmp_path / "regimes.json"
     cmd = [

@@ -185,8 +185,14 @@ def weights_by_default(dataset_meta: Any, use_repaired_targets: bool) -> bool:
     if not record.is_file():
         logging.info("pacer: no %s, so the loss is weighted by %s", record, WEIGHT)
         return True
-    hyperparameters = json.loads(record.read_text()).get("hyperparameters", {})
-    weighted = repaired_labels_need_weights(hyperparameters)
+    try:
+        hyperparameters = json.loads(record.read_text())["hyperparameters"]
+        weighted = repaired_labels_need_weights(hyperparameters)
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise ValueError(
+            f"{record} has no readable 'hyperparameters' ({type(err).__name__}: {err}): re-run pacer-curate, "
+            "or choose the loss weights with --policy.use_weights=true/false"
+        ) from None
     logging.info(
         "pacer: %s (lambda_debias = %s in %s); pass --policy.use_weights=true/false to choose",
         f"loss weighted by {WEIGHT}" if weighted else f"unit weights on the repaired {TARGET}",
