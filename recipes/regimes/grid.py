@@ -103,8 +103,9 @@ class Row:
         if self.kind == "oracle_frames":
             return "raw actions, w = 0 on the planted slip frames and 1 elsewhere"
         opts = ", ".join(f"{k}={v!r}" for k, v in self.overrides)
+        weighted = repaired_labels_need_weights(self.config().to_dict())
         how = {
-            "pacer": "y* with the policy's default weights (w for the paper, 1 for the default)",
+            "pacer": f"{'y* and w' if weighted else 'y*, w = 1'} (`--policy.type=pacer`'s default here)",
             "curated": "y* and w",
             "weights_only": "raw actions, w",
             "repair_only": "y*, w = 1",
