@@ -71,6 +71,10 @@ class CurationReport:
         return self.record["summary"]
 
     @property
+    def hyperparameters(self) -> dict[str, Any]:
+        return self.record["hyperparameters"]
+
+    @property
     def warnings(self) -> list[str]:
         return self.record["warnings"]
 

@@ -95,6 +95,13 @@ class Row:
         values["phase"] = {**TIME_PHASE, **dict(values.get("phase", {}))}
         return CurationConfig.from_preset(self.preset, **values)
 
+    @property
+    def weighted_loss(self) -> bool:
+        """Whether the row's loss weights y* by w: "curated" always, "pacer" as the policy's default does."""
+        if self.kind == "pacer":
+            return repaired_labels_need_weights(self.config().to_dict())
+        return self.kind == "curated"
+
     def describe(self) -> str:
         if self.kind == "bc":
             return "raw actions, w = 1"
@@ -103,9 +110,9 @@ class Row:
         if self.kind == "oracle_frames":
             return "raw actions, w = 0 on the planted slip frames and 1 elsewhere"
         opts = ", ".join(f"{k}={v!r}" for k, v in self.overrides)
-        weighted = repaired_labels_need_weights(self.config().to_dict())
+        weights = "y* and w" if self.weighted_loss else "y*, w = 1"
         how = {
-            "pacer": f"{'y* and w' if weighted else 'y*, w = 1'} (`--policy.type=pacer`'s default here)",
+            "pacer": f"{weights} (`--policy.type=pacer`'s default here)",
             "curated": "y* and w",
             "weights_only": "raw actions, w",
             "repair_only": "y*, w = 1",
@@ -172,7 +179,7 @@ def _earlier(row: Row) -> Row:
 
 _BY_NAME = {r.name: r for r in ROWS}
 _REPAIR_ONLY = Row("recovery, repair only", "repair_only", NEW)
-_WEIGHTED_NEW = dataclasses.replace(_BY_NAME["PACER (recovery)"], kind="curated")
+_WEIGHTED_NEW = _weighted(_BY_NAME["PACER (recovery)"])
 _DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
@@ -286,7 +293,7 @@ def labels_for(
         lift = float(row.kind[len("curated_rw") :])
         w = cur["weight"] + (1 - cur["weight"]) * lift
         return {"label": cur["target"], "weight": w, "curated": cur["target"], "w": cur["weight"]}
-    if row.kind == "repair_only" or (row.kind == "pacer" and not repaired_labels_need_weights(cfg.to_dict())):
+    if row.kind == "repair_only" or (row.kind == "pacer" and not row.weighted_loss):
         return {"label": cur["target"], "weight": np.ones(n), "curated": cur["target"], "w": cur["weight"]}
     return {"label": cur["target"], "weight": cur["weight"], "curated": cur["target"], "w": cur["weight"]}
 

@@ -11,7 +11,6 @@ Every `forward(batch, reduction)` returns the (B,) per-sample losses for `reduct
 `lerobot-train --sample_weighting.*` calls) and their mean for `reduction="mean"`.
 """
 
-import json
 import logging
 import math
 from pathlib import Path
@@ -25,6 +24,7 @@ from lerobot.utils.constants import ACTION
 from torch import Tensor, nn
 
 from pacer_curate.config import repaired_labels_need_weights
+from pacer_curate.curation import CurationReport
 from pacer_curate.schema import CORRUPTED, CURATION_PATH, TARGET, WEIGHT
 
 from .configuration_pacer import (
@@ -186,7 +186,7 @@ def weights_by_default(dataset_meta: Any, use_repaired_targets: bool) -> bool:
         logging.info("pacer: no %s, so the loss is weighted by %s", record, WEIGHT)
         return True
     try:
-        hyperparameters = json.loads(record.read_text())["hyperparameters"]
+        hyperparameters = CurationReport.read(dataset_meta.root).hyperparameters
         weighted = repaired_labels_need_weights(hyperparameters)
     except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise ValueError(
