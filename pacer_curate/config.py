@@ -274,6 +274,14 @@ class CurationConfig:
         "differences within each demo (difference: a constant slip bias and a slow pace cancel, so slip "
         "frames do not bend G).",
     )
+    gain_lag: int = param(
+        3,
+        "(not in the paper) --gain-fit difference: differences over this many frames within each demo "
+        "(x_{t+k} - x_t). The state deviations jitter from frame to frame (the other demos' aligned "
+        "states); over k frames the operator's correction grows while the jitter does not, so G is less "
+        "attenuated (1 = first differences, the default before 2026-12-17).",
+        interval=Interval(1, 100_000),
+    )
     gain_prior: float = param(
         1.0,
         "(not in the paper) --gain-scope per_bin: shrinkage of G_b toward the global G, relative to the "
@@ -301,6 +309,14 @@ class CurationConfig:
         "the trust w keeps --z-deadzone; so the repair follows the evidence from z = 0 and the weights stay "
         "calibrated (setting it to --z-deadzone gives w_r = w, the default before 2026-12-16).",
         interval=Interval(0, 1000),
+    )
+    repair_tukey_c: float = param(
+        3.0,
+        "(not in the paper) Cutoff c_r of the repair's strength alone: w_r = max(Tukey_{c_r}(max(z - z0_r, "
+        "0)), w_min); a smaller c_r pulls a label with the same evidence further toward the anchor, while "
+        "the trust w keeps --tukey-c (set it equal to --tukey-c for the repair strength of Sec. 3.5, as "
+        "--preset paper does; 4.685 was the default before 2026-12-17).",
+        interval=Interval(0, 1000, "right"),
     )
     pace_window: int = param(
         41,
@@ -380,9 +396,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "gain_fit": "level",
         "gain_ridge": 0.1,
         "gain_prior": 1.0,
+        "gain_lag": 1,
         "detrend_window": 0,
         "z_deadzone": 0.0,
         "repair_deadzone": 0.0,
+        "repair_tukey_c": 4.685,
         "pace_window": 0,
         "baseline_exclude": 0.0,
         "z_window": 1,

@@ -623,17 +623,27 @@ def _row_blocks(n: int, d: int) -> list[slice]:
     return [slice(lo, min(lo + step, n)) for lo in range(0, n, step)]
 
 
-def _step(values: np.ndarray, nxt: np.ndarray, minus: np.ndarray | None = None) -> np.ndarray:
-    """v[nxt] - v[nxt - 1] (first differences at rows ``nxt``) of v = ``values`` (- ``minus``), in blocks
-    of rows: the floats of differencing the full v, without forming it."""
+def _step(values: np.ndarray, nxt: np.ndarray, minus: np.ndarray | None = None, lag: int = 1) -> np.ndarray:
+    """v[nxt] - v[nxt - lag] (differences at rows ``nxt``) of v = ``values`` (- ``minus``), in blocks of
+    rows: the floats of differencing the full v, without forming it."""
     out = np.empty((nxt.size, values.shape[1]))
     for rows in _row_blocks(*out.shape):
-        later, earlier = values[nxt[rows]], values[nxt[rows] - 1]
+        later, earlier = values[nxt[rows]], values[nxt[rows] - lag]
         if minus is not None:
             later -= minus[nxt[rows]]
-            earlier -= minus[nxt[rows] - 1]
+            earlier -= minus[nxt[rows] - lag]
         np.subtract(later, earlier, out=out[rows])
     return out
+
+
+def _lagged_rows(episode: np.ndarray, supported: np.ndarray, lag: int) -> np.ndarray:
+    """Rows t whose frame t - ``lag`` is of the same demo, both supported (frames sorted by (episode,
+    frame)): where :func:`_step` differences are taken."""
+    n = len(episode)
+    if lag >= n:
+        return np.zeros(0, dtype=np.int64)
+    same = (episode[lag:] == episode[:-lag]) & supported[lag:] & supported[:-lag]
+    return np.flatnonzero(same) + lag
 
 
 def _row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -669,6 +679,7 @@ def state_consensus(
     gain_ridge: float = 0.1,
     gain_prior: float = 1.0,
     gain_fit: str = "level",
+    gain_lag: int = 1,
     z_window: int = 1,
     pool: str = "residual",
     detrend_window: int = 0,
@@ -727,12 +738,11 @@ def state_consensus(
         # the supported rows; as views when that is every row (no (N, d) copies, the same floats)
         fit_rows = slice(None) if supported.all() else supported
         if gain_fit == "difference":
-            # first differences within demos: a constant slip bias (and a slow pace) cancels, so the fit sees
-            # how the command changes as the state error changes, not which frames happen to be biased
-            same = np.r_[episode[1:] == episode[:-1], False] & supported & np.r_[supported[1:], False]
-            nxt = np.flatnonzero(same) + 1
+            # differences within demos over gain_lag frames: a constant slip bias (and a slow pace) cancels
+            # so the fit sees how the command changes as the state error changes, not which frames are biased
+            nxt = _lagged_rows(episode, supported, gain_lag)
             # the differences of da = action - alpha_a, formed without an (N, d) da (the same floats)
-            steps = _step(dx, nxt), _step(action, nxt, minus=alpha_a)
+            steps = _step(dx, nxt, lag=gain_lag), _step(action, nxt, minus=alpha_a, lag=gain_lag)
             g = robust_gain(*steps, ridge=gain_ridge, tukey_c=tukey_c, overwrite_dx=True)
             del steps
         else:
@@ -844,6 +854,7 @@ def curate_consensus(
         gain_ridge=cfg.gain_ridge,
         gain_prior=cfg.gain_prior,
         gain_fit=cfg.gain_fit,
+        gain_lag=cfg.gain_lag,
         z_window=cfg.z_window,
         pool=cfg.z_pool,
         detrend_window=cfg.detrend_window,

@@ -38,16 +38,17 @@ SCORER_STREAM = 1
 """Second entry of the seed sequence [seed, SCORER_STREAM] that initialises g_psi (the pairs use seed)."""
 SCORER_BLOCK_ROWS = 1024
 """Rows per block of g_psi's passes (the last block takes the remainder): the blocks, and so the floats, are
-the same whatever the number of threads that share them. A multiple of the matmul kernels' row tile, so a
-row's float is also that of one pass over the whole batch (see ``SCORE_ROWS``)."""
+the same whatever the number of threads that share them."""
 SCORER_THREADS = 2
 """Threads that share g_psi's row blocks (numpy's kernels release the GIL): ~1.4x per Adam step on 4096
 rows; Python's share of a step leaves little for more."""
 SCORE_ROWS = 8192
 """Frames scored per forward pass of g_psi: 2-3x faster than one batch and without the (N, hidden)
-activations of all frames at once (1M x 64 float32 = 256 MB per layer). The same floats as one batch as
-long as it is a multiple of the matmul kernels' row tile (a row's float depends on whether it falls in a
-full tile or the remainder: a block size of 257 changes the last bit of some rows), hence a power of 2."""
+activations of all frames at once (1M x 64 float32 = 256 MB per layer). The same scores as one batch to
+float32 rounding: a row's last bit can depend on how its GEMM is split into kernel tiles and threads, which
+depends on the block's row count and on the CPU (on the AVX-512 machine that chose this power of 2 the
+floats were identical; on an AVX2 one, rows of a remainder tile differ by an ulp). A given block size and
+machine always give the same bytes."""
 
 
 def time_phase(episode: np.ndarray, horizon: int | None = None) -> np.ndarray:

@@ -157,8 +157,8 @@ def _curate_group(
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
     strength = weight  # w_r of --repair-deadzone (not in the paper): the trust itself when the zones agree
-    if cfg.repair_deadzone != cfg.z_deadzone:
-        strength = consensus_weight(z, support, cfg.tukey_c, cfg.w_min, cfg.repair_deadzone)
+    if cfg.repair_deadzone != cfg.z_deadzone or cfg.repair_tukey_c != cfg.tukey_c:
+        strength = consensus_weight(z, support, cfg.repair_tukey_c, cfg.w_min, cfg.repair_deadzone)
     target = _repair(work, loo_anchor, support > 0, strength, ribbon, bin_index, tangent, cfg)
     if pace is not None:
         np.multiply(target, pace[:, None], out=target)

@@ -130,6 +130,12 @@ ROWS: tuple[Row, ...] = (
     Row("Weighted-BC", "weights_only", NEW),
     Row("PACER (paper)", "pacer", "paper"),
     Row("PACER (recovery)", "pacer", NEW),
+    Row(
+        "recovery, first differences, repair c 4.685",
+        "pacer",
+        NEW,
+        (("gain_lag", 1), ("repair_tukey_c", 4.685)),
+    ),
     Row("recovery, weighted loss", "curated", NEW),
     Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
     Row("recovery, phase anchor", "pacer", NEW, (("anchor", "phase"),)),
@@ -152,9 +158,13 @@ ROWS: tuple[Row, ...] = (
 """The rows of the benchmark. The PACER rows and the ablations train as ``--policy.type=pacer`` does by
 default: y* with the weights the curation asks for (:func:`pacer_curate.config.repaired_labels_need_weights`:
 w for the paper, unit weights for the default). Weighted-BC uses the recovery preset's trust weights on the
-raw actions; "weighted loss" trains the default's y* with w (``--policy.use_weights=true``, the default
-before 2026-12-17); "repair dead zone 2" is the default before 2026-12-16 (its repair strength was the
-trust w itself, and its loss weighted by w)."""
+raw actions; "first differences, repair c 4.685" is the default of the page before (G fitted on first
+differences, the repair's strength with the trust's cutoff); "weighted loss" trains the default's y* with w
+(``--policy.use_weights=true``, the default before 2026-12-17); "repair dead zone 2" is the default before
+2026-12-16 (its repair strength was the trust w itself, and its loss weighted by w)."""
+
+PREVIOUS_DEFAULT = (("gain_lag", 1), ("repair_tukey_c", 4.685))
+"""The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
@@ -164,6 +174,16 @@ def _variant(name: str, **overrides: Any) -> Row:
 def _weighted(row: Row) -> Row:
     """``row`` as it trained before 2026-12-17, when the pacer policy always weighted its loss by w."""
     return dataclasses.replace(row, kind="curated") if row.kind == "pacer" else row
+
+
+def _before_lag(row: Row) -> Row:
+    """``row`` with the defaults of before the lagged gain fit and the repair's own cutoff (2026-12-17):
+    the tuning sets below ran then; a row's own overrides still win."""
+    if row.kind in ("bc", "oracle", "oracle_frames") or row.preset != NEW:
+        return row
+    own = {k for k, _ in row.overrides}
+    then = tuple((k, v) for k, v in PREVIOUS_DEFAULT if k not in own)
+    return dataclasses.replace(row, overrides=(*then, *row.overrides))
 
 
 def _earlier(row: Row) -> Row:
@@ -181,8 +201,7 @@ _BY_NAME = {r.name: r for r in ROWS}
 _REPAIR_ONLY = Row("recovery, repair only", "repair_only", NEW)
 _WEIGHTED_NEW = _weighted(_BY_NAME["PACER (recovery)"])
 _DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
-ROW_SETS: dict[str, tuple[Row, ...]] = {
-    "report": ROWS,
+_TUNING_SETS: dict[str, tuple[Row, ...]] = {
     "dead-zone": tuple(
         _earlier(r)
         for r in (
@@ -224,6 +243,27 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
         ),
         _BY_NAME["Oracle (clean command)"],
     ),
+    "gain-lag": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        Row("recovery, gain lag 3", "pacer", NEW, (("gain_lag", 3),)),
+        Row("recovery, gain lag 5", "pacer", NEW, (("gain_lag", 5),)),
+        Row("recovery, repair c 3", "pacer", NEW, (("repair_tukey_c", 3.0),)),
+        Row("recovery, gain lag 3, repair c 3", "pacer", NEW, (("gain_lag", 3), ("repair_tukey_c", 3.0))),
+        _BY_NAME["Oracle (clean command)"],
+    ),
+    "gain-lag-repair-c": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        *(
+            Row(
+                f"recovery, gain lag {lag}, repair c {c:g}",
+                "pacer",
+                NEW,
+                (("gain_lag", lag), ("repair_tukey_c", c)),
+            )
+            for lag, c in ((3, 3.0), (3, 2.5), (3, 2.0), (5, 3.0), (5, 2.5))
+        ),
+        _BY_NAME["Oracle (clean command)"],
+    ),
     "dead-zone-validation": tuple(
         _earlier(r)
         for r in (
@@ -233,6 +273,10 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
         )
     ),
 }
+ROW_SETS: dict[str, tuple[Row, ...]] = {
+    "report": ROWS,
+    **{name: tuple(_before_lag(r) for r in rows) for name, rows in _TUNING_SETS.items()},
+}
 """Named sets of rows (``--rows``): ``report`` is the benchmark; the others are tuning runs kept so that the
 numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tuning cells and seeds
 (``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
@@ -241,7 +285,12 @@ the repair strength of the time (:func:`_earlier`); ``repair-strength`` the tuni
 its own dead zone (``--tune --rows repair-strength --no-checks``), ``repair-only-validation`` the default
 against unit weights on its repaired labels with seeds that no other run used
 (``--rows repair-only-validation --seeds 6 7 8 --no-checks``); these sets train with the weights of their
-time (:func:`_weighted`), so their "PACER (recovery)" is today's "recovery, weighted loss"."""
+time (:func:`_weighted`), so their "PACER (recovery)" is today's "recovery, weighted loss" (before
+2026-12-17, the page before this one). ``gain-lag`` and ``gain-lag-repair-c`` are the tuning runs that chose
+the lagged fit of G and the repair's own cutoff (``--tune --rows gain-lag --no-checks``, then
+``gain-lag-repair-c``). Every tuning set keeps the options of its time (:func:`_before_lag`:
+``gain_lag=1``, ``repair_tukey_c=4.685`` unless the row sets them), so its "PACER (recovery)" is today's
+"recovery, first differences, repair c 4.685"."""
 
 
 def _code_version() -> str:

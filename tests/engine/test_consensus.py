@@ -270,3 +270,23 @@ def test_repair_follows_the_evidence_below_the_dead_zone_and_leaves_the_trust_al
     kept = old.weight == 1.0
     np.testing.assert_allclose(old.target[kept], d.action[kept], rtol=0, atol=1e-15)
     assert np.abs(new.target[kept] - d.action[kept]).max() > 1e-3 * speed  # the default moves some a little
+
+
+def test_a_smaller_repair_cutoff_repairs_further_and_leaves_the_trust_alone(seed: int) -> None:
+    """--repair-tukey-c (not in the paper): with a smaller c_r a label with the same evidence z is pulled
+    further toward the anchor (slip labels closer to the clean command), while the weights stay the
+    trust's (c_r = --tukey-c = 4.685 was the repair's strength before 2026-12-17; the default is 3)."""
+    d = make_demos(n_demos=10, dim=3, seed=seed, magnitude=0.2)
+    kw = dict(frame_index=d.frame_index)
+    base = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_tukey_c=4.685), **kw)
+    strong = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_tukey_c=2.5), **kw)
+    np.testing.assert_array_equal(strong.weight, base.weight)
+    moved_base = np.linalg.norm(base.target - d.action, axis=1)
+    moved_strong = np.linalg.norm(strong.target - d.action, axis=1)
+    evidence = base.z > 0
+    assert np.all(moved_strong[evidence] >= moved_base[evidence] - 1e-12)
+    assert moved_strong[evidence].mean() > 1.2 * moved_base[evidence].mean()
+    np.testing.assert_allclose(strong.target[~evidence], d.action[~evidence], rtol=0, atol=1e-15)  # no repair
+    slip = d.corrupted
+    err = lambda r: np.linalg.norm(r.target - d.clean_action, axis=1)[slip].mean()  # noqa: E731
+    assert err(strong) < err(base)

@@ -1,20 +1,34 @@
-"""Curated outputs are pinned bit for bit: a refactor that changes what the engine computes fails here.
+"""Curated outputs are pinned: a refactor that changes what the engine computes fails here.
 
-The hashes were recorded before the redesign (issue 15) with the code of commit 13950b3. A change that is
-*meant* to alter the outputs (a new default, a new statistic) must add a new preset or update these hashes
-in the same commit, saying why.
+The first pins (commit 13950b3, before the redesign of issue 15) were sha256 digests of the output bytes,
+re-recorded when a change was meant to alter the outputs: the two learned-phase cases when the learned phase
+moved from torch to a numpy MLP (issue 12), the default cases when the default's repair got its own dead zone
+(2026-12-16; ``repair_deadzone=2`` keeps the earlier default).
 
-Re-recorded since: the two learned-phase hashes (``learned`` and the embedded demo), when the learned phase
-moved from torch to a numpy MLP (issue 12: a curation process imports no torch; other floats, the same
-loss, optimiser and seed handling). Every time-phase and default hash is unchanged.
+Re-recorded on 2026-12-17 (second change of that day): ``default_time`` and ``default_time_vote_subset``,
+when the default got the lagged fit of G (``gain_lag=3``) and the repair its own cutoff
+(``repair_tukey_c=3``); the earlier arrays stay pinned as ``default_time_first_differences_repair_c_4685``
+(the same options at their old values) and ``default_time_repair_deadzone_2``.
 
-Re-recorded on 2026-12-16: the two default hashes, when the default's repair got its own dead zone
-(``repair_deadzone=0``, docs/results/regimes.md); ``repair_deadzone=2`` reproduces the old hash.
+Since 2026-12-17 the pins are the outputs themselves (``tests/engine/golden/*.npz``), compared to 1e-9
+relative (float64; 1e-6 for the float32 parquet columns; a learned phase to 1e-6 absolute). Byte digests are
+not portable across CPUs: the default (the robust fit of G, ``np.linalg.solve``) and the learned phase (matrix
+products) go through OpenBLAS, which picks its kernels per CPU (SkylakeX on an AVX-512 machine, Haswell on an
+AVX2 one), and numpy dispatches its SIMD loops per CPU too, so the same code gave other last bits on an AMD
+EPYC than on the Intel Xeon that recorded the digests, and this suite failed on a fresh machine. The arrays
+were recorded on the AMD EPYC from the code of eb5cb93, whose digests had passed on the Xeon; a run on one
+machine is still byte-reproducible
+(``tests/cli/test_cli.py::test_same_seed_gives_identical_parquet_contents``).
+
+A change that is *meant* to alter the outputs adds a preset or an option (whose case is added here) or
+re-records these arrays in the same commit, saying why: ``PACER_RECORD_GOLDEN=1 pytest
+tests/engine/test_golden_outputs.py`` rewrites them.
 """
 
 from __future__ import annotations
 
-import hashlib
+import os
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -24,63 +38,91 @@ from pacer_curate import CurationConfig, PhaseConfig
 from pacer_curate.pipeline import curate
 from pacer_curate.synthetic import make_demos
 
-ENGINE_CASES = {
-    "time_paper": (dict(bins=16), dict(method="time"), "2600ebc5758fe3aa"),
-    "time_centred_pace": (
-        dict(bins=16, z_score="centred", residual="pace"),
-        dict(method="time"),
-        "a893521a6038ba9a",
-    ),
-    "time_kappa_widen": (
-        dict(bins=40, kappa=0.5, no_support="widen"),
-        dict(method="time"),
-        "68b4711536d4c2ce",
-    ),
-    "time_noloo": (dict(bins=16, leave_one_out=False), dict(method="time"), "42b423cb3508642a"),
-    "learned": (
-        dict(bins=16),
-        dict(method="learned", normalise="global", steps=40, pairs_per_step=256),
-        "9aa63cca17c6f211",
-    ),
+GOLDEN = Path(__file__).with_name("golden")
+RECORD = os.environ.get("PACER_RECORD_GOLDEN") == "1"
+COLUMNS = ("phase", "weight", "target")
+
+ENGINE_CASES = {  # the paper's math (--preset paper) with these overrides and phase options
+    "time_paper": (dict(bins=16), dict(method="time")),
+    "time_centred_pace": (dict(bins=16, z_score="centred", residual="pace"), dict(method="time")),
+    "time_kappa_widen": (dict(bins=40, kappa=0.5, no_support="widen"), dict(method="time")),
+    "time_noloo": (dict(bins=16, leave_one_out=False), dict(method="time")),
+    "learned": (dict(bins=16), dict(method="learned", normalise="global", steps=40, pairs_per_step=256)),
+}
+
+BEFORE_LAG = dict(gain_lag=1, repair_tukey_c=4.685)  # the default fit of G and repair cutoff until 2026-12-17
+DEFAULT_CASES = {  # the default (not in the paper: consensus.py), re-recorded when the default changes
+    "default_time": dict(bins=16),
+    "default_time_vote_subset": dict(bins=16, align_max_demos=2),
+    # the default before the lagged fit of G and the repair's own cutoff (the arrays of default_time then)
+    "default_time_first_differences_repair_c_4685": dict(bins=16, **BEFORE_LAG),
+    # the default before --repair-deadzone 0 (its repair strength was the trust)
+    "default_time_repair_deadzone_2": dict(bins=16, repair_deadzone=2.0, **BEFORE_LAG),
 }
 
 
-DEFAULT_CASES = {  # the default (not in the paper: consensus.py), pinned when it became the default
-    "default_time": (dict(bins=16), "ab08ad130a868719"),
-    "default_time_vote_subset": (dict(bins=16, align_max_demos=2), "0d9c9b3a8d32b0b7"),
-    # the default before --repair-deadzone 0 (its repair strength was the trust): the hashes of that time
-    "default_time_repair_deadzone_2": (dict(bins=16, repair_deadzone=2.0), "ec5597f7b8ae073c"),
-}
+LEARNED_PHASE_ATOL = 1e-6
+"""The learned phase's training amplifies last-bit differences between CPUs to ~1e-7 (measured with
+``OPENBLAS_CORETYPE=Sandybridge NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 F16C AVX"`` against the AVX2 pins:
+2.7e-7 at most, weights and labels identical); a bin is 1e-2 wide."""
 
 
-def digest(*arrays: np.ndarray) -> str:
-    h = hashlib.sha256()
-    for a in arrays:
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()[:16]
+def check_against_golden(
+    name: str, arrays: dict[str, np.ndarray], rtol: float, learned_phase: str | None = None
+) -> None:
+    """``arrays`` equal the pinned ones to ``rtol`` (relative; absolute rtol * 1e-3; the column
+    ``learned_phase`` to :data:`LEARNED_PHASE_ATOL`), or are recorded with ``PACER_RECORD_GOLDEN=1``."""
+    path = GOLDEN / f"{name}.npz"
+    if RECORD:
+        GOLDEN.mkdir(exist_ok=True)
+        np.savez_compressed(path, **arrays)
+        return
+    assert path.exists(), f"no pinned outputs {path}; record them with PACER_RECORD_GOLDEN=1"
+    with np.load(path) as pinned:
+        assert sorted(pinned.files) == sorted(arrays)
+        for key, value in arrays.items():
+            assert value.dtype == pinned[key].dtype and value.shape == pinned[key].shape, key
+            atol = LEARNED_PHASE_ATOL if key == learned_phase else rtol * 1e-3
+            np.testing.assert_allclose(value, pinned[key], rtol=rtol, atol=atol, err_msg=f"{name}: {key}")
+
+
+def _demos():
+    return make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
 
 
 @pytest.mark.parametrize("case", sorted(ENGINE_CASES))
-def test_engine_outputs_match_the_pinned_hash(case: str) -> None:
-    top, phase, expected = ENGINE_CASES[case]
-    d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
+def test_engine_outputs_match_the_pinned_arrays(case: str) -> None:
+    top, phase = ENGINE_CASES[case]
+    d = _demos()
     cfg = CurationConfig.from_preset("paper", **top, phase=phase)  # the paper's math, pinned
     assert cfg.phase == PhaseConfig(**{**dict(method="learned", normalise="global", early_stop=0.0), **phase})
     r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
-    assert digest(r.phase, r.weight, r.target) == expected
+    learned = "phase" if phase["method"] == "learned" else None
+    check_against_golden(case, {c: getattr(r, c) for c in COLUMNS}, rtol=1e-9, learned_phase=learned)
 
 
 @pytest.mark.parametrize("case", sorted(DEFAULT_CASES))
-def test_default_outputs_match_the_pinned_hash(case: str) -> None:
-    top, expected = DEFAULT_CASES[case]
-    d = make_demos(n_demos=6, dim=3, frames=(40, 60), seed=3)
-    cfg = CurationConfig(**top, phase=PhaseConfig(method="time"))
+def test_default_outputs_match_the_pinned_arrays(case: str) -> None:
+    d = _demos()
+    cfg = CurationConfig(**DEFAULT_CASES[case], phase=PhaseConfig(method="time"))
     r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
-    assert digest(r.phase, r.weight, r.target) == expected
+    check_against_golden(case, {c: getattr(r, c) for c in COLUMNS}, rtol=1e-9)
+
+
+def test_a_pin_catches_a_change_far_below_what_a_user_would_notice() -> None:
+    """The comparison is tight: a relative change of 1e-7 in one label (far below any effect on a policy)
+    fails it."""
+    if RECORD:
+        pytest.skip("recording")
+    with np.load(GOLDEN / "default_time.npz") as pinned:
+        arrays = {k: pinned[k].copy() for k in pinned.files}
+    arrays["target"][7, 1] *= 1 + 1e-7
+    with pytest.raises(AssertionError, match="default_time: target"):
+        check_against_golden("default_time", arrays, rtol=1e-9)
 
 
 @pytest.mark.slow
-def test_embedded_demo_curated_columns_match_the_pinned_hash(tmp_path) -> None:
+def test_embedded_demo_curated_columns_match_the_pinned_arrays(tmp_path) -> None:
     from pacer_curate.cli import main
     from pacer_curate.demo import build_demo_dataset
 
@@ -89,8 +131,8 @@ def test_embedded_demo_curated_columns_match_the_pinned_hash(tmp_path) -> None:
         main([str(tmp_path / "in"), str(tmp_path / "out"), "--quiet", "--preset", "paper"])
     assert not exit_info.value.code
     table = pq.read_table(sorted((tmp_path / "out" / "data").rglob("*.parquet")))
-    columns = [
-        np.asarray(table.column(c).to_pylist(), dtype=np.float32)
+    columns = {
+        c: np.asarray(table.column(c).to_pylist(), dtype=np.float32)
         for c in ("pacer.phase", "pacer.weight", "pacer.action")
-    ]
-    assert digest(*columns) == "2c263d1914d12447"
+    }
+    check_against_golden("embedded_demo_paper", columns, rtol=1e-6, learned_phase="pacer.phase")

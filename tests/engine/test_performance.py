@@ -220,7 +220,7 @@ def test_written_dataset_has_the_reference_writers_bytes(tmp_path, monkeypatch):
     assert fast == reference
 
 
-def test_phase_scores_frames_in_blocks_with_the_floats_of_one_batch(monkeypatch, rng):
+def test_phase_scores_frames_in_blocks_as_one_batch_does_to_float32_rounding(monkeypatch, rng):
     from pacer_curate import phase
     from pacer_curate.config import PhaseConfig
 
@@ -231,4 +231,12 @@ def test_phase_scores_frames_in_blocks_with_the_floats_of_one_batch(monkeypatch,
     one_batch = phase.ranking_scores(state, episode, config, seed=3)
     for rows in (256, 1024):  # not divisors of 3000: a short last block, as at any N
         monkeypatch.setattr(phase, "SCORE_ROWS", rows)
-        assert np.array_equal(phase.ranking_scores(state, episode, config, seed=3), one_batch)
+        blocked = phase.ranking_scores(state, episode, config, seed=3)
+        # the same function to float32 rounding: how a GEMM splits its rows into kernel tiles (and among
+        # OpenBLAS's threads) depends on its row count and the CPU; on an AVX2 machine (OpenBLAS's Haswell
+        # kernels) rows of a remainder tile differ from a full tile's in the last bit (<= 2 ulp measured)
+        np.testing.assert_allclose(
+            blocked, one_batch, rtol=0, atol=4 * np.spacing(np.float32(np.abs(one_batch).max()))
+        )
+        # and a given block size always gives the same bytes
+        assert np.array_equal(phase.ranking_scores(state, episode, config, seed=3), blocked)

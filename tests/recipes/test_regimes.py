@@ -33,6 +33,42 @@ def test_simulator_plants_what_it_says_and_the_clean_command_is_the_operator_law
     np.testing.assert_allclose((d.state[1:] - d.state[:-1])[same], d.action[:-1][same] / 20.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", [5, 6])
+def test_differences_over_a_few_frames_recover_more_of_the_operators_gain(seed: int) -> None:
+    """--gain-lag (not in the paper): the state deviations from the other demos' aligned states jitter from
+    frame to frame, which attenuates a fit on first differences; over 3 frames the operator's correction
+    grows and the jitter does not, so G comes closer to the operator's law (-gain I) and the labels keep
+    more of its corrective gain."""
+    from pacer_curate import CurationConfig
+    from pacer_curate.consensus import state_consensus
+    from pacer_curate.pipeline import curate
+    from pacer_curate.ribbon import assign_bins
+    from pacer_curate.trust import loo_statistics
+
+    d = make_demos(Regime(), seed=seed)
+    phase = d.frame_index / np.repeat(np.bincount(d.episode_index) - 1, np.bincount(d.episode_index))
+    bins = assign_bins(phase, 96)
+    stats = loo_statistics(d.action, bins, d.episode_index, 96)
+    common = dict(align="nearest", gain_fit="difference", gain_ridge=0.01)
+
+    def gain(lag: int) -> np.ndarray:
+        con = state_consensus(d.action, d.state, bins, d.episode_index, 96, stats, gain_lag=lag, **common)
+        assert con.gain is not None
+        return con.gain
+
+    true = -Regime().gain * np.eye(2)
+    first, lagged = gain(1), gain(3)
+    assert np.linalg.norm(lagged - true) < 0.8 * np.linalg.norm(first - true)
+    assert np.trace(lagged) < np.trace(first) < 0  # less attenuated, same sign
+
+    def retained(lag: int) -> float:
+        cfg = CurationConfig(phase={"method": "time"}, gain_lag=lag)
+        r = curate(d.state, d.action, d.episode_index, cfg, frame_index=d.frame_index)
+        return corrective_gain(r.target, d) / corrective_gain(d.clean_action, d)  # on slip-free frames
+
+    assert retained(3) > retained(1)
+
+
 def test_fixed_and_outward_slip_directions() -> None:
     d = make_demos(Regime(n_demos=4, slip_direction="fixed"), seed=1)
     bias = d.action[d.corrupted] - d.clean_action[d.corrupted]
@@ -150,6 +186,33 @@ def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
                 assert cfg.repair_deadzone == cfg.z_deadzone, (name, r.name)
     paper = next(r for r in ROW_SETS["dead-zone"] if r.name == "PACER (paper)")
     assert paper.overrides == ()  # the paper preset is left as it is
+
+
+def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None:
+    """Every tuning set ran before the lagged fit of G and the repair's own cutoff became the default: its
+    rows keep gain_lag = 1 and repair_tukey_c = 4.685 unless they set them; the report's default row has
+    today's defaults and its "first differences" row the earlier ones."""
+    from pacer_curate import CurationConfig
+    from recipes.regimes.grid import ROW_SETS, ROWS
+
+    for name, rows in ROW_SETS.items():
+        if name == "report":
+            continue
+        for r in rows:
+            if r.kind in ("bc", "oracle", "oracle_frames") or r.preset == "paper":
+                continue
+            own = dict(r.overrides)
+            cfg = r.config()
+            assert cfg.gain_lag == own.get("gain_lag", 1), (name, r.name)
+            assert cfg.repair_tukey_c == own.get("repair_tukey_c", 4.685), (name, r.name)
+    by_name = {r.name: r.config() for r in ROWS}
+    now = CurationConfig()
+    assert (by_name["PACER (recovery)"].gain_lag, by_name["PACER (recovery)"].repair_tukey_c) == (
+        now.gain_lag,
+        now.repair_tukey_c,
+    )
+    before = by_name["recovery, first differences, repair c 4.685"]
+    assert (before.gain_lag, before.repair_tukey_c) == (1, 4.685)
 
 
 def test_pacer_rows_train_with_the_weights_the_policy_would_use() -> None:
