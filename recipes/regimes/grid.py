@@ -160,8 +160,8 @@ default: y* with the weights the curation asks for (:func:`pacer_curate.config.r
 w for the paper, unit weights for the default). Weighted-BC uses the recovery preset's trust weights on the
 raw actions; "first differences, repair c 4.685" is the default of the page before (G fitted on first
 differences, the repair's strength with the trust's cutoff); "weighted loss" trains the default's y* with w
-(``--policy.use_weights=true``, the default before 2026-12-17); "repair dead zone 2" is the default before
-2026-12-16 (its repair strength was the trust w itself, and its loss weighted by w)."""
+(``--policy.use_weights=true``, the policy's default before 2026-12-17); "repair dead zone 2" gives the
+default's repair the trust's dead zone, as before 2026-12-16 (and its loss weighted by w, as then)."""
 
 PREVIOUS_DEFAULT = (("gain_lag", 1), ("repair_tukey_c", 4.685))
 """The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
@@ -433,6 +433,30 @@ class CellResult:
         )
 
 
+def distinct_jobs(jobs: list[Job]) -> tuple[list[Job], np.ndarray]:
+    """The jobs that differ, and for each job the index of its twin among them. A model's training and
+    rollouts depend on its own data and seed only, so two rows with the same labels and weights on a seed
+    (e.g. an ablation of the trust alone, now that the default's loss has unit weights) get the same
+    numbers from one model."""
+    distinct: list[Job] = []
+    slot = np.empty(len(jobs), dtype=np.int64)
+    for i, job in enumerate(jobs):
+        for k, other in enumerate(distinct):
+            if (
+                other.seed == job.seed
+                and other.state is job.state
+                and other.raw_action is job.raw_action
+                and np.array_equal(other.label, job.label)
+                and np.array_equal(other.weight, job.weight)
+            ):
+                slot[i] = k
+                break
+        else:
+            slot[i] = len(distinct)
+            distinct.append(job)
+    return distinct, slot
+
+
 def run_cell(
     regime: Regime,
     rows: tuple[Row, ...],
@@ -469,12 +493,13 @@ def run_cell(
                 quality[row.name].append(q)
             else:
                 quality[row.name].append(label_quality(demos, lab["label"], lab["weight"]))
-    policies = train(jobs, budgets, batch=batch)
+    distinct, slot = distinct_jobs(jobs)
+    policies = train(distinct, budgets, batch=batch)
     res = CellResult(regime, tuple(seeds), tuple(r.name for r in rows), quality=quality)
     order = [i * len(rows) + j for j in range(len(rows)) for i in range(len(seeds))]  # row-major (row, seed)
-    data_seeds = [seeds[i // len(rows)] for i in range(len(jobs))]  # the same starts for every row
+    order = slot[order]  # rows whose labels and weights are another row's share its model
     for b in budgets:
-        m = rollout(policies[b], regime, data_seeds, n_rollouts, horizon)
+        m = rollout(policies[b], regime, [job.seed for job in distinct], n_rollouts, horizon)
         shape = (len(rows), len(seeds))
         res.rmse[b] = m["rmse"][order].reshape(shape)
         res.max_dev[b] = m["max_dev"][order].reshape(shape)

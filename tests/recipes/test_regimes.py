@@ -269,3 +269,23 @@ def test_quick_run_writes_the_report_and_heat_map(tmp_path) -> None:
     assert {c["regime"]["name"] for c in cells} == {"base", "7-D"}
     rmse = np.asarray(cells[0]["rmse"]["60"])
     assert np.isfinite(rmse).all() and (rmse > 0).all()
+
+
+def test_rows_with_the_same_labels_and_weights_share_one_model(monkeypatch) -> None:
+    """A row whose labels and weights equal another's on a seed (the trust-only ablations under unit
+    weights) is not trained again: it gets that row's model, hence its numbers."""
+    from recipes.regimes import grid
+
+    trained: list[int] = []
+    real_train = grid.train
+
+    def counting_train(jobs, budgets, **kw):
+        trained.append(len(jobs))
+        return real_train(jobs, budgets, **kw)
+
+    monkeypatch.setattr(grid, "train", counting_train)
+    rows = (grid.Row("BC", "bc"), grid.Row("BC again", "bc"), grid.Row("Oracle", "oracle"))
+    res = grid.run_cell(Regime(n_demos=3), rows, (0, 1), budgets=(5,), n_rollouts=1, horizon=20)
+    assert trained == [4]  # 3 rows x 2 seeds, of which 2 (BC again) are BC's models
+    np.testing.assert_array_equal(res.rmse[5][1], res.rmse[5][0])
+    assert not np.array_equal(res.rmse[5][2], res.rmse[5][0])
