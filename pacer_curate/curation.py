@@ -52,8 +52,16 @@ class CurationReport:
 
     @classmethod
     def read(cls, root: str | Path) -> CurationReport:
-        """The run record of the curated dataset at `root` (its ``meta/pacer/curation.json``)."""
-        return cls(json.loads((Path(root) / CURATION_PATH).read_text()))
+        """The run record of the curated dataset at `root` (its ``meta/pacer/curation.json``; the project's
+        one reader of the file); a record that is not a JSON object is refused in one line."""
+        path = Path(root) / CURATION_PATH
+        try:
+            record = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path} is not valid JSON ({err}): re-run pacer-curate to rewrite it") from None
+        if not isinstance(record, dict):
+            raise ValueError(f"{path} holds a {type(record).__name__}, not a run record: re-run pacer-curate")
+        return cls(record)
 
     @property
     def phase_choice(self) -> dict[str, Any]:

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from pacer_curate.curation import CurationReport
 from pacer_curate.dataset_io import VIDEO_PATH, SourceDataset, read_dataset
 from pacer_curate.schema import (
     ACTION,
@@ -202,7 +203,7 @@ def load_curated(root: Path | str) -> CuratedDataset:
         ),
         corrupted=(_matrix(table, CORRUPTED)[:, 0] > 0.5) if CORRUPTED in have else None,
         ribbon=pd.read_parquet(ribbon_path) if ribbon_path.is_file() else None,
-        curation=json.loads(curation_path.read_text()) if curation_path.is_file() else {},
+        curation=CurationReport.read(root).record if curation_path.is_file() else {},
         videos=videos,
         notes=[*src.warnings, *video_notes],
     )

@@ -180,6 +180,19 @@ def test_uncurated_dataset_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("text", "message"), [("{not json", "is not valid JSON"), ("[1, 2]", "holds a list")]
+)
+def test_a_corrupt_run_record_is_refused_in_one_line_naming_the_file(tmp_path, text, message):
+    """The viewer reads meta/pacer/curation.json through CurationReport.read, the project's one reader."""
+    fx = write_curated_fixture(tmp_path / "out")
+    (fx.root / "meta" / "pacer" / "curation.json").write_text(text)
+    with pytest.raises(ValueError, match=message) as info:
+        load_curated(fx.root)
+    assert "curation.json" in str(info.value) and "re-run pacer-curate" in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
     ("names", "dim", "expected"),
     [
         (["x", "y"], 2, ["x", "y"]),
