@@ -639,9 +639,6 @@ def _step(values: np.ndarray, nxt: np.ndarray, minus: np.ndarray | None = None, 
 def _lagged_rows(episode: np.ndarray, supported: np.ndarray, lag: int) -> np.ndarray:
     """Rows t whose frame t - ``lag`` is of the same demo, both supported (frames sorted by (episode,
     frame)): where :func:`_step` differences are taken."""
-    n = len(episode)
-    if lag >= n:
-        return np.zeros(0, dtype=np.int64)
     same = (episode[lag:] == episode[:-lag]) & supported[lag:] & supported[:-lag]
     return np.flatnonzero(same) + lag
 

@@ -125,17 +125,15 @@ class Row:
 NEW = "recovery"
 """The preset of the new consensus (pacer_curate/consensus.py; docs/method.md, "The default consensus")."""
 
+PREVIOUS_DEFAULT: tuple[tuple[str, Any], ...] = (("gain_lag", 1), ("repair_tukey_c", 4.685))
+"""The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
+
 ROWS: tuple[Row, ...] = (
     Row("BC", "bc"),
     Row("Weighted-BC", "weights_only", NEW),
     Row("PACER (paper)", "pacer", "paper"),
     Row("PACER (recovery)", "pacer", NEW),
-    Row(
-        "recovery, first differences, repair c 4.685",
-        "pacer",
-        NEW,
-        (("gain_lag", 1), ("repair_tukey_c", 4.685)),
-    ),
+    Row("recovery, first differences, repair c 4.685", "pacer", NEW, PREVIOUS_DEFAULT),
     Row("recovery, weighted loss", "curated", NEW),
     Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
     Row("recovery, phase anchor", "pacer", NEW, (("anchor", "phase"),)),
@@ -162,9 +160,6 @@ raw actions; "first differences, repair c 4.685" is the default of the page befo
 differences, the repair's strength with the trust's cutoff); "weighted loss" trains the default's y* with w
 (``--policy.use_weights=true``, the policy's default before 2026-12-17); "repair dead zone 2" gives the
 default's repair the trust's dead zone, as before 2026-12-16 (and its loss weighted by w, as then)."""
-
-PREVIOUS_DEFAULT = (("gain_lag", 1), ("repair_tukey_c", 4.685))
-"""The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
