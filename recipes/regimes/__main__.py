@@ -56,7 +56,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--rows", choices=sorted(ROW_SETS), default="report", help="set of rows (methods); default report"
     )
-    p.add_argument("--jobs", type=int, default=2, help="cells run at the same time (processes)")
+    p.add_argument("--jobs", type=int, default=2, help="(cell, seed) units run at the same time (processes)")
     p.add_argument("--out", type=Path, default=None, help="report (default docs/results/regimes.md)")
     p.add_argument(
         "--json", type=Path, default=None, help="raw results (default outputs/regimes/<name>.json)"
@@ -76,9 +76,22 @@ def _notes(quick: bool, rows: str) -> str:
     return NOTES.read_text() if NOTES.exists() and not quick and rows == "report" else ""
 
 
-def _cell_job(args: tuple) -> dict:
-    regime, rows, seeds, kw = args
-    return run_cell(regime, rows, seeds, **kw).to_json()
+def _seed_job(args: tuple) -> CellResult:
+    regime, rows, seed, kw = args
+    return run_cell(regime, rows, (seed,), **kw)
+
+
+def run_grid(cells: list, rows: tuple, seeds: tuple[int, ...], jobs: int, kw: dict) -> list[dict]:
+    """Every cell on every seed; the work units are (cell, seed), so that two processes stay busy to the
+    end (a model depends on its own seed only: :meth:`CellResult.merge`)."""
+    units = [(c, rows, s, kw) for c in cells for s in seeds]
+    if jobs > 1 and len(units) > 1:
+        with ProcessPoolExecutor(jobs) as ex:
+            parts = list(ex.map(_seed_job, units))
+    else:
+        parts = [_seed_job(u) for u in units]
+    n = len(seeds)
+    return [CellResult.merge(parts[i : i + n]).to_json() for i in range(0, len(parts), n)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,13 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {out} from {raw}")
         return 0
     rows = ROW_SETS[args.rows]
-    jobs = [(c, rows, seeds, kw) for c in cells]
     t0 = time.time()
-    if args.jobs > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(args.jobs) as ex:
-            results = list(ex.map(_cell_job, jobs))
-    else:
-        results = [_cell_job(j) for j in jobs]
+    results = run_grid(cells, rows, seeds, args.jobs, kw)
     grid_seconds = time.time() - t0
     checks = {}
     if not args.no_checks:

@@ -133,9 +133,7 @@ ROWS: tuple[Row, ...] = (
     Row("Weighted-BC", "weights_only", NEW),
     Row("PACER (paper)", "pacer", "paper"),
     Row("PACER (recovery)", "pacer", NEW),
-    Row("recovery, first differences, repair c 4.685", "pacer", NEW, PREVIOUS_DEFAULT),
     Row("recovery, weighted loss", "curated", NEW),
-    Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
     Row("recovery, phase anchor", "pacer", NEW, (("anchor", "phase"),)),
     Row(
         "recovery, SC of the issue",
@@ -156,10 +154,18 @@ ROWS: tuple[Row, ...] = (
 """The rows of the benchmark. The PACER rows and the ablations train as ``--policy.type=pacer`` does by
 default: y* with the weights the curation asks for (:func:`pacer_curate.config.repaired_labels_need_weights`:
 w for the paper, unit weights for the default). Weighted-BC uses the recovery preset's trust weights on the
-raw actions; "first differences, repair c 4.685" is the default of the page before (G fitted on first
-differences, the repair's strength with the trust's cutoff); "weighted loss" trains the default's y* with w
-(``--policy.use_weights=true``, the policy's default before 2026-12-17); "repair dead zone 2" gives the
-default's repair the trust's dead zone, as before 2026-12-16 (and its loss weighted by w, as then)."""
+raw actions; "weighted loss" trains the default's y* with w (``--policy.use_weights=true``, the policy's
+default before 2026-12-17). Earlier defaults are in :data:`HISTORY` (``--rows history``)."""
+
+HISTORY: tuple[Row, ...] = (
+    Row("recovery, first differences, repair c 4.685", "pacer", NEW, PREVIOUS_DEFAULT),
+    Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
+)
+"""Earlier defaults, as overrides of today's (rows of the report until 2026-12-17, third change of that
+day, when they left it to keep the grid under 20 minutes): "first differences, repair c 4.685" is the
+default of 2026-12-17's first page (G fitted on first differences, the repair's strength with the trust's
+cutoff); "repair dead zone 2" gives the repair the trust's dead zone, as before 2026-12-16 (and its loss
+weighted by w, as then)."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
@@ -192,7 +198,7 @@ def _earlier(row: Row) -> Row:
     return dataclasses.replace(row, overrides=(*row.overrides, ("repair_deadzone", cfg.z_deadzone)))
 
 
-_BY_NAME = {r.name: r for r in ROWS}
+_BY_NAME = {r.name: r for r in (*ROWS, *HISTORY)}
 _REPAIR_ONLY = Row("recovery, repair only", "repair_only", NEW)
 _WEIGHTED_NEW = _weighted(_BY_NAME["PACER (recovery)"])
 _DEAD_ZONE_15 = _variant("recovery, dead zone 1.5", z_deadzone=1.5)
@@ -270,9 +276,15 @@ _TUNING_SETS: dict[str, tuple[Row, ...]] = {
 }
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
+    "history": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        *HISTORY,
+        _BY_NAME["Oracle (clean command)"],
+    ),
     **{name: tuple(_before_lag(r) for r in rows) for name, rows in _TUNING_SETS.items()},
 }
-"""Named sets of rows (``--rows``): ``report`` is the benchmark; the others are tuning runs kept so that the
+"""Named sets of rows (``--rows``): ``report`` is the benchmark, ``history`` today's default beside the
+earlier ones (:data:`HISTORY`); the others are tuning runs kept so that the
 numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tuning cells and seeds
 (``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
 neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``), both with
@@ -413,6 +425,28 @@ class CellResult:
             "quality": self.quality,
             "seconds": self.seconds,
         }
+
+    @classmethod
+    def merge(cls, parts: list[CellResult]) -> CellResult:
+        """One cell's result from runs of the same rows on disjoint seeds (in the order given): a model
+        depends on its own seed only, so this equals one run of every seed."""
+        first = parts[0]
+        if any(p.regime != first.regime or p.rows != first.rows for p in parts):
+            raise ValueError("merge: the parts must be the same cell with the same rows")
+
+        def cat(field_of) -> dict[int, np.ndarray]:
+            return {b: np.concatenate([field_of(p)[b] for p in parts], axis=1) for b in field_of(first)}
+
+        return cls(
+            regime=first.regime,
+            seeds=tuple(s for p in parts for s in p.seeds),
+            rows=first.rows,
+            rmse=cat(lambda p: p.rmse),
+            max_dev=cat(lambda p: p.max_dev),
+            progress=cat(lambda p: p.progress),
+            quality={r: [q for p in parts for q in p.quality[r]] for r in first.rows},
+            seconds=sum(p.seconds for p in parts),
+        )
 
     @classmethod
     def from_json(cls, d: dict) -> CellResult:

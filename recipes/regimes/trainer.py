@@ -9,9 +9,15 @@ global norm of 1 per model, ReLU MLP with two hidden layers of 128. Only the bat
 frames sampled per step instead of the whole dataset), to keep the grid cheap.
 
 Adam's update is elementwise, so K models stacked in one parameter tensor train exactly as K separate
-Adams would; clipping is computed per model. Models that share a seed (the rows of one dataset) start from
-the same initial weights and draw the same minibatch positions, so the comparison between rows is paired
-(common random numbers) and not blurred by initialisation luck.
+Adams would; clipping is computed per model. The gradients are written out by hand (:func:`_gradients`,
+the chain rule of the three layers, checked against autograd in ``tests/recipes/test_regimes.py``): that
+skips autograd's bookkeeping and runs the thin products of the output layer in the orientation in which
+a batched GEMM is fast ((d, 128) x (128, B) instead of (B, 128) x (128, d)), about 10% off a step (36
+models: 49 -> 45 ms, one AMD EPYC core); the three 128 x 128 products are the rest.
+
+Models that share a seed (the rows of one dataset) start from the same initial weights and draw the same
+minibatch positions, so the comparison between rows is paired (common random numbers) and not blurred by
+initialisation luck.
 """
 
 from __future__ import annotations
@@ -64,13 +70,37 @@ def _init(
         ws.append(g.uniform(-bound, bound, (fan_in, fan_out)))
         bs.append(g.uniform(-bound, bound, (1, fan_out)))
     return (
-        torch.tensor(np.stack(ws), dtype=torch.float32, requires_grad=True),
-        torch.tensor(np.stack(bs), dtype=torch.float32, requires_grad=True),
+        torch.tensor(np.stack(ws), dtype=torch.float32),
+        torch.tensor(np.stack(bs), dtype=torch.float32),
     )
+
+
+def _gradients(
+    params: list[torch.Tensor], x: torch.Tensor, y: torch.Tensor, w: torch.Tensor, delta: float
+) -> list[torch.Tensor]:
+    """Gradients of L_k = (1/B) sum_i w_i mean_a Huber_delta(f_k(x_i) - y_i) for every model k at once.
+
+    ``x`` (K, B, dx), ``y`` (K, B, da), ``w`` (K, B); returns the gradients in the order of ``params``
+    (W1, b1, W2, b2, W3, b3). Huber's derivative is clamp(r, -delta, delta); ReLU's passes where h > 0.
+    """
+    w1, b1, w2, b2, w3, b3 = params
+    h1 = torch.relu(torch.baddbmm(b1, x, w1))
+    h2 = torch.relu(torch.baddbmm(b2, h1, w2))
+    # the output layer as (da, H) x (H, B): the thin GEMM in its fast orientation
+    pred = torch.baddbmm(b3.transpose(1, 2), w3.transpose(1, 2), h2.transpose(1, 2)).transpose(1, 2)
+    g3 = (pred - y).clamp_(-delta, delta).mul_(w[..., None] / (y.shape[1] * y.shape[2]))
+    gw3 = torch.bmm(g3.transpose(1, 2), h2).transpose(1, 2)  # (da, B) x (B, H), not (H, B) x (B, da)
+    relu_backward = torch.ops.aten.threshold_backward  # grad where h > 0, else 0 (autograd's own kernel)
+    g2 = relu_backward(torch.bmm(g3, w3.transpose(1, 2)), h2, 0.0)
+    gw2 = torch.bmm(h1.transpose(1, 2), g2)
+    g1 = relu_backward(torch.bmm(g2, w2.transpose(1, 2)), h1, 0.0)
+    gw1 = torch.bmm(x.transpose(1, 2), g1)
+    return [gw1, g1.sum(1, keepdim=True), gw2, g2.sum(1, keepdim=True), gw3, g3.sum(1, keepdim=True)]
 
 
 def _adam_step(
     params: list[torch.Tensor],
+    grads: list[torch.Tensor],
     moments: list[tuple[torch.Tensor, torch.Tensor]],
     coef: torch.Tensor,
     step: int,
@@ -81,8 +111,8 @@ def _adam_step(
     """torch.optim.Adam's update (default options) on gradients scaled by the per-model clip ``coef``."""
     b1, b2 = betas
     c1, c2 = 1 - b1**step, 1 - b2**step
-    for p, (m, v) in zip(params, moments, strict=True):
-        g = p.grad * coef.view(-1, *([1] * (p.dim() - 1)))
+    for p, grad, (m, v) in zip(params, grads, moments, strict=True):
+        g = grad * coef.view(-1, *([1] * (p.dim() - 1)))
         m.mul_(b1).add_(g, alpha=1 - b1)
         v.mul_(b2).addcmul_(g, g, value=1 - b2)
         p.addcdiv_(m, (v / c2).sqrt_().add_(eps), value=-lr / c1)
@@ -140,7 +170,7 @@ def train(
     rows = torch.arange(k)[:, None]
     out: dict[int, Policies] = {}
     if 0 in budgets:
-        out[0] = Policies([p.detach().numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
+        out[0] = Policies([p.numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
     full_w = ws * (torch.arange(n_max)[None, :] < sizes[:, None]) * (n_max / sizes[:, None])
     for step in range(1, max(budgets) + 1):
         if batch is None:
@@ -150,18 +180,10 @@ def train(
             u = torch.stack([torch.rand(batch, generator=g) for g in gens])[groups]
             idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
-        h = torch.relu(torch.baddbmm(b1, xb, w1))
-        h = torch.relu(torch.baddbmm(b2, h, w2))
-        pred = torch.baddbmm(b3, h, w3)
-        huber = torch.nn.functional.huber_loss(pred, yb, reduction="none", delta=huber_delta).mean(-1)
-        loss = (wb * huber).mean(dim=1).sum()  # each model's own mean; the sum keeps gradients separate
-        for p in params:
-            p.grad = None
-        loss.backward()
-        with torch.no_grad():
-            sq = sum(p.grad.pow(2).flatten(1).sum(1) for p in params)
-            coef = torch.clamp(clip / (sq.sqrt() + 1e-6), max=1.0)
-            _adam_step(params, moments, coef, step, lr)
+        grads = _gradients(params, xb, yb, wb, huber_delta)
+        sq = sum(g.pow(2).flatten(1).sum(1) for g in grads)
+        coef = torch.clamp(clip / (sq.sqrt() + 1e-6), max=1.0)  # per-model global-norm clipping
+        _adam_step(params, grads, moments, coef, step, lr)
         if step in budgets:
-            out[step] = Policies([p.detach().numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
+            out[step] = Policies([p.numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
     return out

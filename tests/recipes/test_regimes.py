@@ -191,12 +191,12 @@ def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
 def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None:
     """Every tuning set ran before the lagged fit of G and the repair's own cutoff became the default: its
     rows keep gain_lag = 1 and repair_tukey_c = 4.685 unless they set them; the report's default row has
-    today's defaults and its "first differences" row the earlier ones."""
+    today's defaults and the "first differences" row of HISTORY the earlier ones."""
     from pacer_curate import CurationConfig
-    from recipes.regimes.grid import ROW_SETS, ROWS
+    from recipes.regimes.grid import HISTORY, ROW_SETS, ROWS
 
     for name, rows in ROW_SETS.items():
-        if name == "report":
+        if name in ("report", "history"):
             continue
         for r in rows:
             if r.kind in ("bc", "oracle", "oracle_frames") or r.preset == "paper":
@@ -205,7 +205,7 @@ def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None
             cfg = r.config()
             assert cfg.gain_lag == own.get("gain_lag", 1), (name, r.name)
             assert cfg.repair_tukey_c == own.get("repair_tukey_c", 4.685), (name, r.name)
-    by_name = {r.name: r.config() for r in ROWS}
+    by_name = {r.name: r.config() for r in (*ROWS, *HISTORY)}
     now = CurationConfig()
     assert (by_name["PACER (recovery)"].gain_lag, by_name["PACER (recovery)"].repair_tukey_c) == (
         now.gain_lag,
@@ -289,3 +289,23 @@ def test_rows_with_the_same_labels_and_weights_share_one_model(monkeypatch) -> N
     assert trained == [4]  # 3 rows x 2 seeds, of which 2 (BC again) are BC's models
     np.testing.assert_array_equal(res.rmse[5][1], res.rmse[5][0])
     assert not np.array_equal(res.rmse[5][2], res.rmse[5][0])
+
+
+def test_a_cell_run_seed_by_seed_and_merged_equals_one_run_of_every_seed() -> None:
+    """The grid's work units are (cell, seed) (two processes stay busy to the end): merging them gives
+    the numbers, seeds and label quality of one run of the cell."""
+    from recipes.regimes import grid
+    from recipes.regimes.__main__ import run_grid
+
+    rows = (grid.Row("BC", "bc"), grid.ROWS[3], grid.Row("Oracle", "oracle"))
+    kw = dict(budgets=(5, 10), n_rollouts=1, horizon=20)
+    cell = Regime(n_demos=4)
+    whole = grid.run_cell(cell, rows, (0, 1), **kw)
+    merged = grid.CellResult.from_json(run_grid([cell], rows, (0, 1), 1, kw)[0])
+    assert merged.seeds == (0, 1) and merged.rows == whole.rows
+    for b in (5, 10):
+        np.testing.assert_array_equal(merged.rmse[b], whole.rmse[b])
+        np.testing.assert_array_equal(merged.max_dev[b], whole.max_dev[b])
+    assert json.dumps(merged.quality) == json.dumps(whole.quality)  # NaN (BC's precision) included
+    with pytest.raises(ValueError, match="same cell"):
+        grid.CellResult.merge([whole, grid.run_cell(Regime(n_demos=5), rows, (0,), **kw)])
