@@ -150,7 +150,7 @@ def plain_error(phase: np.ndarray, truth: np.ndarray) -> float:
 
 def circular_error(phase: np.ndarray, truth: np.ndarray) -> float:
     """Mean |phase - truth| on the circle (cycles) after the best constant offset (the zero is arbitrary);
-    ``_circular_error`` of tests/engine/test_phase_methods.py."""
+    tests/engine/test_phase_methods.py uses it too."""
     diff = np.mod(phase - truth, 1.0)
     offset = np.angle(np.mean(np.exp(2j * np.pi * diff))) / (2 * np.pi)
     return float(np.mean(np.abs(np.mod(diff - offset + 0.5, 1.0) - 0.5)))

@@ -71,9 +71,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def _notes(quick: bool, rows: str) -> str:
-    """The hand-written notes, for the full report only (they discuss its rows)."""
-    return NOTES.read_text() if NOTES.exists() and not quick and rows == "report" else ""
+REPORT = Path("docs/results/regimes.md")
+
+
+def _notes(quick: bool, rows: str, out: Path) -> str:
+    """The hand-written notes, for the full report only (they discuss its rows and numbers)."""
+    full = not quick and rows == "report" and out == REPORT
+    return NOTES.read_text() if NOTES.exists() and full else ""
 
 
 def _seed_job(args: tuple) -> CellResult:
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             wall=meta["wall"],
             grid_seconds=meta["grid_seconds"],
             quick=meta["quick"],
-            notes=_notes(meta["quick"], meta.get("rows", "report")),
+            notes=_notes(meta["quick"], meta.get("rows", "report"), out),
         )
         print(f"wrote {out} from {raw}")
         return 0
@@ -178,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         wall=meta["wall"],
         grid_seconds=grid_seconds,
         quick=args.quick,
-        notes=_notes(args.quick, args.rows),
+        notes=_notes(args.quick, args.rows, out),
     )
     print(f"wrote {out} ({time.time() - started:.0f} s)")
     return 0

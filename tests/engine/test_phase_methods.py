@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from benchmarks.phase_sets import circular_error
 from pacer_curate.config import CurationConfig, PhaseConfig
 from pacer_curate.phase import (
     _dtw_backtrack,
@@ -38,13 +39,6 @@ def _auto(demos, **phase):
 
 def _median_tau(phase, demos) -> float:
     return float(np.nanmedian(kendall_tau(phase, demos.episode_index)))
-
-
-def _circular_error(phase, truth) -> float:
-    """Mean |phase - truth| on the circle (cycles) after the best constant offset (the zero is arbitrary)."""
-    diff = np.mod(phase - truth, 1.0)
-    offset = np.angle(np.mean(np.exp(2j * np.pi * diff))) / (2 * np.pi)
-    return float(np.mean(np.abs(np.mod(diff - offset + 0.5, 1.0) - 0.5)))
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +75,7 @@ def test_auto_gives_a_periodic_gait_the_cyclic_phase_within_a_tenth_of_a_cycle(g
     report = res.phase_quality[-1]
     assert report["method"] == "cyclic" and report["cyclic"] and report["verdict"] == "ok"
     assert res.phase.min() >= 0.0 and res.phase.max() < 1.0
-    assert _circular_error(res.phase, demos.progress) <= 0.1  # measured 0.02
+    assert circular_error(res.phase, demos.progress) <= 0.1  # measured 0.02
     assert report["kendall_tau_median"] >= 0.95  # of the unwrapped cycle count
 
 
