@@ -126,7 +126,8 @@ def _curate_group(
         rate = phase_rate(phase, episode, cyclic=phase_report["cyclic"])
         pace = rate / np.median(rate)
         work = action / pace[:, None]
-    ribbon = compute_ribbon(state, work, state_speed(state, episode), bin_index, episode, cfg.bins)
+    speed = state_speed(state, episode)
+    ribbon = compute_ribbon(state, work, speed, bin_index, episode, cfg.bins, phase_report["cyclic"])
     t2 = time.perf_counter()
 
     def phase_stats() -> LooStats:

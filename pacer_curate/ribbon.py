@@ -33,14 +33,26 @@ def state_speed(state: np.ndarray, episode: np.ndarray) -> np.ndarray:
     return speed
 
 
-def unit_tangents(medians: np.ndarray) -> np.ndarray:
-    """t[b]: normalised central difference of the per-bin medians over the non-empty bins (zeros if none)."""
+def unit_tangents(medians: np.ndarray, cyclic: bool = False) -> np.ndarray:
+    """t[b]: normalised central difference of the per-bin medians over the non-empty bins (zeros if none).
+
+    With ``cyclic`` (a periodic phase, whose last bin is followed by the first; not in the paper) the
+    differences wrap around, so the first and last bins get central differences too instead of one-sided
+    ones across the cycle's seam.
+    """
     tangent = np.zeros_like(medians)
     filled = np.flatnonzero(~np.isnan(medians[:, 0]))
-    if filled.size >= 2:
+    if filled.size < 2:
+        return tangent
+    if cyclic and filled.size >= 3:
+        bins = len(medians)
+        around = np.concatenate([filled[-1:], filled, filled[:1]])  # the neighbours across the seam
+        position = np.concatenate([filled[-1:] - bins, filled, filled[:1] + bins])
+        diff = np.gradient(medians[around], position, axis=0)[1:-1]
+    else:
         diff = np.gradient(medians[filled], filled, axis=0)
-        norm = np.linalg.norm(diff, axis=1, keepdims=True)
-        tangent[filled] = np.divide(diff, norm, out=np.zeros_like(diff), where=norm > 1e-12)
+    norm = np.linalg.norm(diff, axis=1, keepdims=True)
+    tangent[filled] = np.divide(diff, norm, out=np.zeros_like(diff), where=norm > 1e-12)
     return tangent
 
 
@@ -92,8 +104,10 @@ def compute_ribbon(
     bin_index: np.ndarray,
     episode: np.ndarray,
     bins: int,
+    cyclic: bool = False,
 ) -> Ribbon:
-    """ROBUSTBINSTATS of Algorithm 1: medians, magnitudes, tangents and MAD per phase bin."""
+    """ROBUSTBINSTATS of Algorithm 1: medians, magnitudes, tangents and MAD per phase bin (``cyclic``: the
+    phase is periodic, and the tangents wrap around, :func:`unit_tangents`)."""
     d_a, d_x = action.shape[1], state.shape[1]
     alpha_a = np.full((bins, d_a), np.nan)
     alpha_s = np.full((bins, d_x), np.nan)
@@ -115,7 +129,7 @@ def compute_ribbon(
         beta_a=beta_a,
         alpha_s=alpha_s,
         beta_s=beta_s,
-        t_a=unit_tangents(alpha_a),
-        t_s=unit_tangents(alpha_s),
+        t_a=unit_tangents(alpha_a, cyclic),
+        t_s=unit_tangents(alpha_s, cyclic),
         mad=mad,
     )

@@ -19,7 +19,7 @@ from pacer_curate.phase import (
 )
 from pacer_curate.phase_quality import kendall_tau
 from pacer_curate.pipeline import curate
-from pacer_curate.ribbon import assign_bins
+from pacer_curate.ribbon import assign_bins, unit_tangents
 from pacer_curate.synthetic import make_demos
 from pacer_curate.synthetic_tasks import (
     make_gait_demos,
@@ -77,6 +77,16 @@ def test_auto_gives_a_periodic_gait_the_cyclic_phase_within_a_tenth_of_a_cycle(g
     assert res.phase.min() >= 0.0 and res.phase.max() < 1.0
     assert circular_error(res.phase, demos.progress) <= 0.1  # measured 0.02
     assert report["kendall_tau_median"] >= 0.95  # of the unwrapped cycle count
+
+
+def test_a_cyclic_phase_gives_the_ribbon_tangents_that_wrap_around_the_seam(gait):
+    """The pipeline passes the phase's periodicity to the ribbon: its tangents are those of
+    ``unit_tangents(..., cyclic=True)`` of its own medians, which differ at the seam's bins."""
+    _, res = gait
+    ribbon = res.ribbons[-1]
+    np.testing.assert_array_equal(ribbon.t_s, unit_tangents(ribbon.alpha_s, cyclic=True))
+    np.testing.assert_array_equal(ribbon.t_a, unit_tangents(ribbon.alpha_a, cyclic=True))
+    assert not np.allclose(ribbon.t_s, unit_tangents(ribbon.alpha_s))
 
 
 def test_auto_phase_spans_most_bins_of_every_demo_with_per_demo_offsets():

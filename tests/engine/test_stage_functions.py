@@ -69,6 +69,22 @@ def test_unit_tangents_skip_empty_bins():
     np.testing.assert_allclose(unit_tangents(medians), [[1, 0], [0, 0], [1, 0]])
 
 
+def test_unit_tangents_of_a_cyclic_phase_wrap_around_the_seam():
+    """Medians on a circle, one bin per 45 degrees: with a cyclic phase every bin's tangent is the circle's
+    (first and last bins included); without it the first and last get one-sided differences."""
+    angle = np.arange(8) * np.pi / 4
+    medians = np.column_stack([np.cos(angle), np.sin(angle)])
+    exact = np.column_stack([-np.sin(angle), np.cos(angle)])
+    np.testing.assert_allclose(unit_tangents(medians, cyclic=True), exact, atol=1e-12)
+    linear = unit_tangents(medians)
+    np.testing.assert_allclose(linear[1:-1], exact[1:-1], atol=1e-12)
+    assert np.degrees(np.arccos(np.clip(np.sum(linear[0] * exact[0]), -1, 1))) > 20  # off by 22.5 degrees
+    with_gap = medians.copy()
+    with_gap[7] = np.nan  # an empty last bin: the seam is crossed from bin 6 to bin 0
+    wrapped = unit_tangents(with_gap, cyclic=True)
+    assert np.all(wrapped[7] == 0) and np.sum(wrapped[0] * exact[0]) > 0.95
+
+
 def test_compute_ribbon_medians_magnitudes_and_mad():
     action = np.array([[1.0], [3.0], [2.0], [10.0]])
     state = np.zeros((4, 1))
