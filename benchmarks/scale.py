@@ -31,6 +31,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -175,7 +176,7 @@ def write_dataset(
     lengths = np.diff(np.r_[starts, n])
     vec = {"dtype": "float32", "shape": [dims], "names": [f"x{i}" for i in range(dims)]}
     scalar = {"dtype": "int64", "shape": [1], "names": None}
-    features = {
+    features: dict[str, dict[str, Any]] = {
         "observation.state": vec,
         "action": {**vec, "names": [f"v{i}" for i in range(dims)]},
         "timestamp": {"dtype": "float32", "shape": [1], "names": None},
@@ -556,12 +557,14 @@ def run_startup(quick: bool) -> dict:
 
 
 def worker(case: Case, quick: bool, data_dir: Path | None) -> None:
-    if case.kind == "build":
+    result: dict = {}
+    if case.kind == "arrays":
+        result = run_arrays(case, quick)
+    elif data_dir is None:
+        raise ValueError(f"case {case.kind!r} needs a data directory")
+    elif case.kind == "build":
         arrays = make_arrays(case.demos, case.frames, case.dims)
         write_dataset(data_dir / "in", arrays, image_kb=case.image_kb)
-        result: dict = {}
-    elif case.kind == "arrays":
-        result = run_arrays(case, quick)
     else:
         if case.read_at_once:  # as before streaming: the image column read with the rest
             from pacer_curate import dataset_io

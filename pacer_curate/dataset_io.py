@@ -38,7 +38,7 @@ from pacer_curate.schema import column_to_numpy
 V21, V30 = "v2.1", "v3.0"
 SUPPORTED_VERSIONS = (V21, V30)
 FLOAT_DTYPES = ("float16", "float32", "float64")
-STREAMED_DTYPES = ("image",)
+STREAMED_DTYPES: tuple[str, ...] = ("image",)
 """Features whose columns are not read into memory with the rest (not in LeRobot): LeRobot stores ``image``
 features as encoded frames inside the data files, often most of their bytes. The curation never reads
 them; :func:`write_curated` copies them from IN one episode at a time (v3.0 input), so a dataset of images

@@ -525,8 +525,8 @@ def run_cell(
     distinct, slot = distinct_jobs(jobs)
     policies = train(distinct, budgets, batch=batch)
     res = CellResult(regime, tuple(seeds), tuple(r.name for r in rows), quality=quality)
-    order = [i * len(rows) + j for j in range(len(rows)) for i in range(len(seeds))]  # row-major (row, seed)
-    order = slot[order]  # rows whose labels and weights are another row's share its model
+    row_major = [i * len(rows) + j for j in range(len(rows)) for i in range(len(seeds))]  # (row, seed)
+    order = slot[row_major]  # rows whose labels and weights are another row's share its model
     for b in budgets:
         m = rollout(policies[b], regime, [job.seed for job in distinct], n_rollouts, horizon)
         shape = (len(rows), len(seeds))

@@ -181,7 +181,7 @@ def train(
             idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
         grads = _gradients(params, xb, yb, wb, huber_delta)
-        sq = sum(g.pow(2).flatten(1).sum(1) for g in grads)
+        sq = sum((g.pow(2).flatten(1).sum(1) for g in grads), torch.zeros(k))  # the floats of sum(...)
         coef = torch.clamp(clip / (sq.sqrt() + 1e-6), max=1.0)  # per-model global-norm clipping
         _adam_step(params, grads, moments, coef, step, lr)
         if step in budgets:
