@@ -434,16 +434,17 @@ class CellResult:
         if any(p.regime != first.regime or p.rows != first.rows for p in parts):
             raise ValueError("merge: the parts must be the same cell with the same rows")
 
-        def cat(field_of) -> dict[int, np.ndarray]:
-            return {b: np.concatenate([field_of(p)[b] for p in parts], axis=1) for b in field_of(first)}
+        def cat(name: str) -> dict[int, np.ndarray]:  # (rows, seeds) arrays per budget, seeds side by side
+            budgets = getattr(first, name)
+            return {b: np.concatenate([getattr(p, name)[b] for p in parts], axis=1) for b in budgets}
 
         return cls(
             regime=first.regime,
             seeds=tuple(s for p in parts for s in p.seeds),
             rows=first.rows,
-            rmse=cat(lambda p: p.rmse),
-            max_dev=cat(lambda p: p.max_dev),
-            progress=cat(lambda p: p.progress),
+            rmse=cat("rmse"),
+            max_dev=cat("max_dev"),
+            progress=cat("progress"),
             quality={r: [q for p in parts for q in p.quality[r]] for r in first.rows},
             seconds=sum(p.seconds for p in parts),
         )
