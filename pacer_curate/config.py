@@ -291,9 +291,18 @@ class CurationConfig:
     detrend_window: int = param(
         41,
         "(not in the paper) Subtract from each residual vector its running median over this many frames of "
-        "the demo (0 = off): slow, demo-wide departures (pace, posture) are not slips; a slip shorter than "
-        "half the window keeps its evidence.",
+        "the demo before judging it (0 = off): slow, demo-wide departures (pace, posture) are not slips; a "
+        "slip shorter than half the window keeps its evidence. The trust uses it; the repair only with "
+        "--repair-detrend.",
         interval=Interval(0, 100_000),
+    )
+    repair_detrend: bool = param(
+        False,
+        "(not in the paper) With --detrend-window: whether the repair uses the detrended residual as the "
+        "trust does (its z for the repair's strength, and the consensus plus the demo's own running median "
+        "as the target). That running median takes in part of a slip and the operator's recovery after "
+        "it, so by default the repair judges and repairs against the consensus alone (true: the default "
+        "before 2026-12-17); the trust w is the same either way.",
     )
     z_deadzone: float = param(
         2.0,

@@ -485,6 +485,7 @@ class Consensus:
     support: np.ndarray  # (N,) other demos in the bin
     gain: np.ndarray | None = None  # (d_a, d_x) or (B, d_a, d_x): the state map G (None: phase-only)
     weight: np.ndarray | None = None  # (N,) trust w, once computed
+    repair_z: np.ndarray | None = None  # (N,) z of the repair's strength where it is not z's (None: z)
 
 
 def window_mean(values: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
@@ -682,6 +683,7 @@ def state_consensus(
     detrend_window: int = 0,
     pace_window: int = 0,
     baseline_exclude: float = 0.0,
+    repair_detrend: bool = True,
     leave_one_out: bool = True,
     eps: float = 1e-6,
     tukey_c: float = 4.685,
@@ -700,6 +702,10 @@ def state_consensus(
         z_window: frames of the pooling window (odd; 1 = per-frame evidence as in the paper).
         pool: ``residual`` (norm of the windowed mean residual vector) or ``median`` (running median of z).
         jobs: processes for the aligned statistics (see :func:`aligned_statistics`; None: every core).
+        repair_detrend: with ``detrend_window`` > 1, whether the repair also uses the detrended residual.
+            If not, ``anchor`` stays the consensus (pace included) and ``repair_z`` is the z of the residual
+            before the detrending: the demo's running median counts slip frames too (a slip and the
+            operator's recovery after it move it), so the detrended anchor carries part of a slip's bias.
 
     The z of a frame is always judged against the other demos' frames of its bin, computed the same way
     (their own anchors and the same pooling), so the calibration holds whatever the dimension.
@@ -777,20 +783,31 @@ def state_consensus(
         np.subtract(action, a_hat, out=error)
         del base, paced
     del alpha_a
-    if detrend_window > 1:  # keep the demo's own slow departure in the anchor: a - error stays the target
+
+    def pooled_z(error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(residual, z) of the frames, judged against the other demos' frames of the bin, pooled."""
+        if pool == "residual" and z_window > 1:
+            error = window_mean(error, episode, z_window)
+        residual = _row_norms(error)
+        med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out, loo_fn)
+        ok = supported & np.isfinite(med)
+        z = np.where(ok, np.maximum(residual - np.nan_to_num(med), 0.0) / (np.nan_to_num(mad) + eps), 0.0)
+        if pool == "median" and z_window > 1:
+            z = np.where(ok, window_median(z, episode, z_window), 0.0)
+        return residual, z
+
+    repair_z = None
+    if detrend_window > 1:  # the demo's own slow departure is not a slip
         trend = window_median(error, episode, detrend_window, valid=usable)
-        np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
+        if repair_detrend:  # ... and the repair's target keeps it: a - (detrended error)
+            np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
+            a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)  # a_hat is ours
+        else:  # the repair judges and repairs against the consensus alone
+            repair_z = pooled_z(error)[1]
+            np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
         del trend
-        a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)  # a_hat is ours
-    if pool == "residual" and z_window > 1:
-        error = window_mean(error, episode, z_window)
-    residual = _row_norms(error)
-    med, mad = loo_spread(residual, bin_index, episode, bins, leave_one_out, loo_fn)
-    ok = supported & np.isfinite(med)
-    z = np.where(ok, np.maximum(residual - np.nan_to_num(med), 0.0) / (np.nan_to_num(mad) + eps), 0.0)
-    if pool == "median" and z_window > 1:
-        z = np.where(ok, window_median(z, episode, z_window), 0.0)
-    return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain)
+    residual, z = pooled_z(error)
+    return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain, repair_z=repair_z)
 
 
 def consensus_weight(
@@ -857,6 +874,7 @@ def curate_consensus(
         detrend_window=cfg.detrend_window,
         pace_window=cfg.pace_window,
         baseline_exclude=cfg.baseline_exclude,
+        repair_detrend=cfg.repair_detrend,
         leave_one_out=cfg.leave_one_out,
         eps=cfg.eps,
         tukey_c=cfg.tukey_c,

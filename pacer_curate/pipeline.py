@@ -46,6 +46,9 @@ class CurationResult:
     target: np.ndarray
     residual: np.ndarray
     z: np.ndarray
+    # the z of the repair's strength (not in the paper): the trust's z before --detrend-window's
+    # detrending; z itself with --repair-detrend or without detrending
+    repair_z: np.ndarray
     support: np.ndarray
     ribbons: dict[int, Ribbon]
     tangent: dict[int, str]
@@ -144,6 +147,7 @@ def _curate_group(
         con = curate_consensus(work, state, bin_index, episode, lazy, cfg, loo_fn, jobs)
         assert con.weight is not None  # curate_consensus always computes the trust
         loo_anchor, support, residual, z, weight = con.anchor, con.support, con.residual, con.z, con.weight
+        repair_z = z if con.repair_z is None else con.repair_z
     else:
         stats = phase_stats()
         loo_anchor, support = stats.anchor, stats.support
@@ -154,12 +158,15 @@ def _curate_group(
         z = robust_z(residual, stats.median_residual, stats.mad, cfg.eps, cfg.z_score)
         z = np.where(support > 0, z, 0.0)
         weight = consensus_weight(z, support, cfg.tukey_c, cfg.w_min)
+        repair_z = z
     t3 = time.perf_counter()
 
     tangent = choose_tangent(state, action, episode, cfg.tangent)
-    strength = weight  # w_r of --repair-deadzone (not in the paper): the trust itself when the zones agree
-    if cfg.repair_deadzone != cfg.z_deadzone or cfg.repair_tukey_c != cfg.tukey_c:
-        strength = consensus_weight(z, support, cfg.repair_tukey_c, cfg.w_min, cfg.repair_deadzone)
+    # w_r of --repair-deadzone, --repair-tukey-c and --repair-detrend (not in the paper): the trust itself
+    # when the repair's z, dead zone and cutoff are the trust's
+    strength = weight
+    if repair_z is not z or cfg.repair_deadzone != cfg.z_deadzone or cfg.repair_tukey_c != cfg.tukey_c:
+        strength = consensus_weight(repair_z, support, cfg.repair_tukey_c, cfg.w_min, cfg.repair_deadzone)
     target = _repair(work, loo_anchor, support > 0, strength, ribbon, bin_index, tangent, cfg)
     if pace is not None:
         np.multiply(target, pace[:, None], out=target)
@@ -174,6 +181,7 @@ def _curate_group(
         target=target,
         residual=residual,
         z=z,
+        repair_z=repair_z,
         support=support,
         ribbon=ribbon,
         tangent=tangent,
@@ -266,7 +274,8 @@ def curate(
         raise ValueError("an episode spans several tasks; give each episode a single task (group) index")
 
     n, d_a = action.shape
-    kinds: dict[str, type] = {k: np.float64 for k in ("phase", "weight", "residual", "z", "target")}
+    floats = ("phase", "weight", "residual", "z", "repair_z", "target")
+    kinds: dict[str, type] = {k: np.float64 for k in floats}
     kinds.update(bin=np.int64, support=np.int64)
     out: dict[str, np.ndarray] = {}
     ribbons: dict[int, Ribbon] = {}

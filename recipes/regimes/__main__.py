@@ -16,7 +16,7 @@ import json
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from pacer_curate.config import CurationConfig
@@ -88,12 +88,22 @@ def _seed_job(args: tuple) -> CellResult:
 def run_grid(cells: list, rows: tuple, seeds: tuple[int, ...], jobs: int, kw: dict) -> list[dict]:
     """Every cell on every seed; the work units are (cell, seed), so that two processes stay busy to the
     end (a model depends on its own seed only: :meth:`CellResult.merge`)."""
+    from tqdm import tqdm
+
     units = [(c, rows, s, kw) for c in cells for s in seeds]
+    bar = tqdm(total=len(units), desc="regime grid (cell, seed)", unit="unit", file=sys.stderr)
     if jobs > 1 and len(units) > 1:
         with ProcessPoolExecutor(jobs) as ex:
-            parts = list(ex.map(_seed_job, units))
+            futures = [ex.submit(_seed_job, u) for u in units]
+            for _ in as_completed(futures):
+                bar.update()
+            parts = [f.result() for f in futures]
     else:
-        parts = [_seed_job(u) for u in units]
+        parts = []
+        for u in units:
+            parts.append(_seed_job(u))
+            bar.update()
+    bar.close()
     n = len(seeds)
     return [CellResult.merge(parts[i : i + n]).to_json() for i in range(0, len(parts), n)]
 

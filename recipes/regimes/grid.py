@@ -128,6 +128,9 @@ NEW = "recovery"
 PREVIOUS_DEFAULT: tuple[tuple[str, Any], ...] = (("gain_lag", 1), ("repair_tukey_c", 4.685))
 """The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
 
+DETREND_BEFORE: tuple[tuple[str, Any], ...] = (("repair_detrend", True),)
+"""The repair used the detrended residual, as the trust does, until 2026-12-17 (fourth change of that day)."""
+
 ROWS: tuple[Row, ...] = (
     Row("BC", "bc"),
     Row("Weighted-BC", "weights_only", NEW),
@@ -158,14 +161,17 @@ raw actions; "weighted loss" trains the default's y* with w (``--policy.use_weig
 default before 2026-12-17). Earlier defaults are in :data:`HISTORY` (``--rows history``)."""
 
 HISTORY: tuple[Row, ...] = (
-    Row("recovery, first differences, repair c 4.685", "pacer", NEW, PREVIOUS_DEFAULT),
+    Row("recovery, repair detrended", "pacer", NEW, DETREND_BEFORE),
+    Row("recovery, first differences, repair c 4.685", "pacer", NEW, (*PREVIOUS_DEFAULT, *DETREND_BEFORE)),
     Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
 )
-"""Earlier defaults, as overrides of today's (rows of the report until 2026-12-17, third change of that
-day, when they left it to keep the grid under 20 minutes): "first differences, repair c 4.685" is the
-default of 2026-12-17's first page (G fitted on first differences, the repair's strength with the trust's
-cutoff); "repair dead zone 2" gives the repair the trust's dead zone, as before 2026-12-16 (and its loss
-weighted by w, as then)."""
+"""Earlier defaults, as overrides of today's. "repair detrended": the default until 2026-12-17's fourth
+change (the repair's strength from the detrended z, and the demo's running median kept in its anchor).
+"first differences, repair c 4.685": the default of 2026-12-17's first page (G fitted on first
+differences, the repair's strength with the trust's cutoff; it and the next were rows of the report until
+the third change of that day, when they left it to keep the grid under 20 minutes). "repair dead zone 2"
+gives today's default the trust's dead zone for the repair, as before 2026-12-16 (and its loss weighted
+by w, as then)."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
@@ -177,14 +183,24 @@ def _weighted(row: Row) -> Row:
     return dataclasses.replace(row, kind="curated") if row.kind == "pacer" else row
 
 
-def _before_lag(row: Row) -> Row:
-    """``row`` with the defaults of before the lagged gain fit and the repair's own cutoff (2026-12-17):
-    the tuning sets below ran then; a row's own overrides still win."""
+def _as_then(row: Row, then: tuple[tuple[str, Any], ...]) -> Row:
+    """``row`` as it ran when the default had the values ``then``; a row's own overrides still win."""
     if row.kind in ("bc", "oracle", "oracle_frames") or row.preset != NEW:
         return row
     own = {k for k, _ in row.overrides}
-    then = tuple((k, v) for k, v in PREVIOUS_DEFAULT if k not in own)
-    return dataclasses.replace(row, overrides=(*then, *row.overrides))
+    extra = tuple((k, v) for k, v in then if k not in own)
+    return dataclasses.replace(row, overrides=(*extra, *row.overrides))
+
+
+def _before_lag(row: Row) -> Row:
+    """``row`` with the defaults of before the lagged gain fit and the repair's own cutoff (2026-12-17):
+    the tuning sets below ran then."""
+    return _as_then(row, (*PREVIOUS_DEFAULT, *DETREND_BEFORE))
+
+
+def _before_detrend_off(row: Row) -> Row:
+    """``row`` with the repair of the default before 2026-12-17's fourth change (``repair_detrend``)."""
+    return _as_then(row, DETREND_BEFORE)
 
 
 def _earlier(row: Row) -> Row:
@@ -274,6 +290,22 @@ _TUNING_SETS: dict[str, tuple[Row, ...]] = {
         )
     ),
 }
+_NO_DETREND = Row("recovery, no detrend", "pacer", NEW, (("detrend_window", 0),))
+_DETREND_SETS: dict[str, tuple[Row, ...]] = {
+    "few-demos": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        Row("recovery, z window 1", "pacer", NEW, (("z_window", 1),)),
+        _NO_DETREND,
+        Row("recovery, no pace model", "pacer", NEW, (("pace_window", 0),)),
+        _BY_NAME["recovery, no pooling"],
+        _BY_NAME["Oracle (clean command)"],
+    ),
+    "detrend-validation": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        _NO_DETREND,
+        _BY_NAME["Oracle (clean command)"],
+    ),
+}
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
     "history": (
@@ -282,6 +314,7 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
         _BY_NAME["Oracle (clean command)"],
     ),
     **{name: tuple(_before_lag(r) for r in rows) for name, rows in _TUNING_SETS.items()},
+    **{name: tuple(_before_detrend_off(r) for r in rows) for name, rows in _DETREND_SETS.items()},
 }
 """Named sets of rows (``--rows``): ``report`` is the benchmark, ``history`` today's default beside the
 earlier ones (:data:`HISTORY`); the others are tuning runs kept so that the
@@ -296,8 +329,14 @@ time (:func:`_weighted`), so their "PACER (recovery)" is today's "recovery, weig
 2026-12-17, the page before this one). ``gain-lag`` and ``gain-lag-repair-c`` are the tuning runs that chose
 the lagged fit of G and the repair's own cutoff (``--tune --rows gain-lag --no-checks``, then
 ``gain-lag-repair-c``). Every tuning set keeps the options of its time (:func:`_before_lag`:
-``gain_lag=1``, ``repair_tukey_c=4.685`` unless the row sets them), so its "PACER (recovery)" is today's
-"recovery, first differences, repair c 4.685"."""
+``gain_lag=1``, ``repair_tukey_c=4.685`` and ``repair_detrend=True`` unless the row sets them), so its
+"PACER (recovery)" is today's "recovery, first differences, repair c 4.685". ``few-demos`` (``--tune
+--rows few-demos --no-checks``, and on '4 demos' alone with seeds 103-122) and ``detrend-validation``
+(``--rows detrend-validation --seeds 9 10 11 --no-checks``, seeds that no other run used) are the tuning
+run and the check on fresh seeds that took the detrending out of the repair (their "recovery, no detrend"
+row has today's labels: the same floats; its weights differ, as the trust still detrends); they keep
+``repair_detrend=True`` (:func:`_before_detrend_off`), so their "PACER (recovery)" is today's
+"recovery, repair detrended"."""
 
 
 def _code_version() -> str:

@@ -3,6 +3,8 @@ properties the default must have (clean data stays trusted, slips are down-weigh
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -205,8 +207,11 @@ def test_default_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed
     assert np.mean(res.weight >= 0.9) >= 0.95
     change = np.linalg.norm(res.target - d.action, axis=1) / np.median(np.linalg.norm(d.action, axis=1))
     # labels nearly kept: the repair follows z from 0 (--repair-deadzone 0), so the median frame moves by
-    # < 0.1% of a typical speed, the mean by < 2.5% and < 10% of frames by more than 10% (14-26-D: 1-6%)
-    assert np.median(change) < 1e-3 and np.mean(change) < 0.025 and np.mean(change > 0.1) < 0.1
+    # < 0.1% of a typical speed, the mean by < 3% and < 15% of frames by more than 10% (14-26-D: 4-12%).
+    # Since the repair judges the residual before the detrending (2026-12-17), a clean demo's slow departure
+    # from the consensus counts as evidence for it: at 14-26-D the mean rose from 1.2-2.2% to 2.2-2.7% and
+    # the share moved by > 10% from 3-9% to 10-12% (seed 0); the bounds were 2.5% and 10% before.
+    assert np.median(change) < 1e-3 and np.mean(change) < 0.03 and np.mean(change > 0.1) < 0.15
     paper = curate(d.state, d.action, d.episode_index, CurationConfig.from_preset("paper", phase=TIME))
     assert np.mean(paper.weight >= 0.9) < 0.8  # the property is the new default's, not the paper's
     paper_change = np.linalg.norm(paper.target - d.action, axis=1).mean()
@@ -253,23 +258,43 @@ def test_temporal_pooling_downweights_a_slip_as_a_whole_and_ignores_an_isolated_
 
 def test_repair_follows_the_evidence_below_the_dead_zone_and_leaves_the_trust_alone(seed: int) -> None:
     """--repair-deadzone 0 (the default) repairs mild slips further than the trust's dead zone would, with
-    the same weights and clean labels almost unchanged; setting it to --z-deadzone gives back the strength
-    w_r = w (labels of trusted frames exactly as recorded)."""
+    the same weights and clean labels almost unchanged; setting it to --z-deadzone (with --repair-detrend,
+    so that the repair judges the trust's z) gives back the strength w_r = w (labels of trusted frames
+    exactly as recorded). Both judge the trust's z, so that the dead zone is the only difference."""
     d = make_demos(n_demos=10, dim=3, seed=seed, magnitude=0.2)  # slips of 0.2x the speed: z ~ 1-4
     kw = dict(frame_index=d.frame_index)
-    new = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME), **kw)
-    old = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_deadzone=2.0), **kw)
+    cfg = CurationConfig(phase=TIME, repair_detrend=True)
+    new = curate(d.state, d.action, d.episode_index, cfg, **kw)
+    old = curate(d.state, d.action, d.episode_index, dataclasses.replace(cfg, repair_deadzone=2.0), **kw)
     np.testing.assert_array_equal(new.weight, old.weight)  # the trust is not the repair's business
     slip, speed = d.corrupted, np.linalg.norm(d.action, axis=1).mean()
     err_new = np.linalg.norm(new.target - d.clean_action, axis=1)
     err_old = np.linalg.norm(old.target - d.clean_action, axis=1)
     assert err_new[slip].mean() < 0.9 * err_old[slip].mean()
     assert err_new[~slip].mean() < err_old[~slip].mean() + 0.01 * speed
-    untouched = new.z == 0  # no evidence, no repair
+    untouched = new.repair_z == 0  # no evidence, no repair
     np.testing.assert_allclose(new.target[untouched], d.action[untouched], rtol=0, atol=1e-15)
     kept = old.weight == 1.0
     np.testing.assert_allclose(old.target[kept], d.action[kept], rtol=0, atol=1e-15)
     assert np.abs(new.target[kept] - d.action[kept]).max() > 1e-3 * speed  # the default moves some a little
+
+
+def test_the_repair_judges_the_residual_before_the_detrending_and_the_trust_after(seed: int) -> None:
+    """--no-repair-detrend (the default since 2026-12-17; not in the paper): the labels are those of a
+    curation without --detrend-window (the same floats) and the weights those of the trust with it; a
+    30-frame slip, which the demo's 41-frame running median half takes in, is repaired further."""
+    d = make_demos(n_demos=10, dim=3, seed=seed, segment_len=(30, 30), magnitude=0.5)
+    kw = dict(frame_index=d.frame_index)
+    new = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME), **kw)
+    trust = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_detrend=True), **kw)
+    flat = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, detrend_window=0), **kw)
+    np.testing.assert_array_equal(new.target, flat.target)
+    np.testing.assert_array_equal(new.repair_z, flat.z)
+    np.testing.assert_array_equal(new.weight, trust.weight)
+    np.testing.assert_array_equal(new.z, trust.z)
+    slip = d.corrupted
+    err = lambda r: np.linalg.norm(r.target - d.clean_action, axis=1)[slip].mean()  # noqa: E731
+    assert err(new) < 0.9 * err(trust)
 
 
 def test_a_smaller_repair_cutoff_repairs_further_and_leaves_the_trust_alone(seed: int) -> None:
@@ -283,7 +308,7 @@ def test_a_smaller_repair_cutoff_repairs_further_and_leaves_the_trust_alone(seed
     np.testing.assert_array_equal(strong.weight, base.weight)
     moved_base = np.linalg.norm(base.target - d.action, axis=1)
     moved_strong = np.linalg.norm(strong.target - d.action, axis=1)
-    evidence = base.z > 0
+    evidence = base.repair_z > 0
     assert np.all(moved_strong[evidence] >= moved_base[evidence] - 1e-12)
     assert moved_strong[evidence].mean() > 1.2 * moved_base[evidence].mean()
     np.testing.assert_allclose(strong.target[~evidence], d.action[~evidence], rtol=0, atol=1e-15)  # no repair

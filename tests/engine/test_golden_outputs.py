@@ -8,7 +8,10 @@ moved from torch to a numpy MLP (issue 12), the default cases when the default's
 Re-recorded on 2026-12-17 (second change of that day): ``default_time`` and ``default_time_vote_subset``,
 when the default got the lagged fit of G (``gain_lag=3``) and the repair its own cutoff
 (``repair_tukey_c=3``); the earlier arrays stay pinned as ``default_time_first_differences_repair_c_4685``
-(the same options at their old values) and ``default_time_repair_deadzone_2``.
+(the same options at their old values) and ``default_time_repair_deadzone_2``. Re-recorded again the same
+day (fourth change) when the repair stopped using the detrended residual (``repair_detrend=False``; the
+trust still detrends); the arrays of before stay pinned as ``default_time_repair_detrend`` (a copy of the
+earlier ``default_time.npz``).
 
 Since 2026-12-17 the pins are the outputs themselves (``tests/engine/golden/*.npz``), compared to 1e-9
 relative (float64; 1e-6 for the float32 parquet columns; a learned phase to 1e-6 absolute). Byte digests are
@@ -50,10 +53,13 @@ ENGINE_CASES = {  # the paper's math (--preset paper) with these overrides and p
     "learned": (dict(bins=16), dict(method="learned", normalise="global", steps=40, pairs_per_step=256)),
 }
 
-BEFORE_LAG = dict(gain_lag=1, repair_tukey_c=4.685)  # the default fit of G and repair cutoff until 2026-12-17
+REPAIR_DETREND = dict(repair_detrend=True)  # the repair used the detrended residual until 2026-12-17 (fourth)
+BEFORE_LAG = dict(gain_lag=1, repair_tukey_c=4.685, **REPAIR_DETREND)  # the default until 2026-12-17 (second)
 DEFAULT_CASES = {  # the default (not in the paper: consensus.py), re-recorded when the default changes
     "default_time": dict(bins=16),
     "default_time_vote_subset": dict(bins=16, align_max_demos=2),
+    # the default before the repair stopped using the detrended residual (the arrays of default_time then)
+    "default_time_repair_detrend": dict(bins=16, **REPAIR_DETREND),
     # the default before the lagged fit of G and the repair's own cutoff (the arrays of default_time then)
     "default_time_first_differences_repair_c_4685": dict(bins=16, **BEFORE_LAG),
     # the default before --repair-deadzone 0 (its repair strength was the trust)

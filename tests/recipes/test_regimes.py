@@ -189,30 +189,31 @@ def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
 
 
 def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None:
-    """Every tuning set ran before the lagged fit of G and the repair's own cutoff became the default: its
-    rows keep gain_lag = 1 and repair_tukey_c = 4.685 unless they set them; the report's default row has
-    today's defaults and the "first differences" row of HISTORY the earlier ones."""
+    """Every tuning set ran before the repair stopped using the detrended residual (repair_detrend = True
+    unless a row sets it), and all but the last two (few-demos, detrend-validation) before the lagged fit
+    of G and the repair's own cutoff too (gain_lag = 1, repair_tukey_c = 4.685); the report's default row
+    has today's defaults and the rows of HISTORY the earlier ones."""
     from pacer_curate import CurationConfig
     from recipes.regimes.grid import HISTORY, ROW_SETS, ROWS
 
+    now = CurationConfig()
     for name, rows in ROW_SETS.items():
         if name in ("report", "history"):
             continue
+        lagged = name in ("few-demos", "detrend-validation")
         for r in rows:
             if r.kind in ("bc", "oracle", "oracle_frames") or r.preset == "paper":
                 continue
             own = dict(r.overrides)
             cfg = r.config()
-            assert cfg.gain_lag == own.get("gain_lag", 1), (name, r.name)
-            assert cfg.repair_tukey_c == own.get("repair_tukey_c", 4.685), (name, r.name)
+            assert cfg.repair_detrend == own.get("repair_detrend", True), (name, r.name)
+            assert cfg.gain_lag == own.get("gain_lag", now.gain_lag if lagged else 1), (name, r.name)
+            assert cfg.repair_tukey_c == own.get("repair_tukey_c", now.repair_tukey_c if lagged else 4.685)
     by_name = {r.name: r.config() for r in (*ROWS, *HISTORY)}
-    now = CurationConfig()
-    assert (by_name["PACER (recovery)"].gain_lag, by_name["PACER (recovery)"].repair_tukey_c) == (
-        now.gain_lag,
-        now.repair_tukey_c,
-    )
+    assert by_name["PACER (recovery)"] == CurationConfig(phase=by_name["PACER (recovery)"].phase)
+    assert not now.repair_detrend and by_name["recovery, repair detrended"].repair_detrend
     before = by_name["recovery, first differences, repair c 4.685"]
-    assert (before.gain_lag, before.repair_tukey_c) == (1, 4.685)
+    assert (before.gain_lag, before.repair_tukey_c, before.repair_detrend) == (1, 4.685, True)
 
 
 def test_pacer_rows_train_with_the_weights_the_policy_would_use() -> None:
