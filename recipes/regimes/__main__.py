@@ -16,7 +16,8 @@ import json
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from pathlib import Path
 
 from pacer_curate.config import CurationConfig
@@ -91,19 +92,11 @@ def run_grid(cells: list, rows: tuple, seeds: tuple[int, ...], jobs: int, kw: di
     from tqdm import tqdm
 
     units = [(c, rows, s, kw) for c in cells for s in seeds]
-    bar = tqdm(total=len(units), desc="regime grid (cell, seed)", unit="unit", file=sys.stderr)
-    if jobs > 1 and len(units) > 1:
-        with ProcessPoolExecutor(jobs) as ex:
-            futures = [ex.submit(_seed_job, u) for u in units]
-            for _ in as_completed(futures):
-                bar.update()
-            parts = [f.result() for f in futures]
-    else:
-        parts = []
-        for u in units:
-            parts.append(_seed_job(u))
-            bar.update()
-    bar.close()
+    parallel = jobs > 1 and len(units) > 1
+    with ProcessPoolExecutor(jobs) if parallel else nullcontext() as ex:
+        done = ex.map(_seed_job, units) if ex is not None else map(_seed_job, units)  # in unit order
+        bar = tqdm(done, total=len(units), desc="regime grid (cell, seed)", unit="unit", file=sys.stderr)
+        parts = list(bar)
     n = len(seeds)
     return [CellResult.merge(parts[i : i + n]).to_json() for i in range(0, len(parts), n)]
 
