@@ -13,7 +13,8 @@ Adams would; clipping is computed per model. The gradients are written out by ha
 the chain rule of the three layers, checked against autograd in ``tests/recipes/test_regimes.py``): that
 skips autograd's bookkeeping and runs the thin products of the output layer in the orientation in which
 a batched GEMM is fast ((d, 128) x (128, B) instead of (B, 128) x (128, d)), about 10% off a step (36
-models: 49 -> 45 ms, one AMD EPYC core); the three 128 x 128 products are the rest.
+models: 49 -> 45 ms, one AMD EPYC core); the three 128 x 128 products are the rest. Every activation and
+gradient is written into buffers allocated once (:class:`_Workspace`), which took a third off a step.
 
 Models that share a seed (the rows of one dataset) start from the same initial weights and draw the same
 minibatch positions, so the comparison between rows is paired (common random numbers) and not blurred by
@@ -75,27 +76,58 @@ def _init(
     )
 
 
+class _Workspace:
+    """The step's activations, gradients and Adam scratch, allocated once and overwritten every step.
+
+    A step of 10 models at batch 512 makes about twenty (10, 512, 128) tensors; allocating them afresh each
+    step cost more than the 128 x 128 products themselves on the AMD EPYC VM (fresh pages, cold caches:
+    a ReLU over one of them took 3-4 ms inside the loop against 0.1 ms on a reused buffer). Writing into
+    these buffers (``out=``, in-place ops) runs the same kernels on the same operands, so the floats are
+    those of the allocating version to the last bit; a 1,000-step run of 10 models took 14-16 s instead
+    of 20-26 s.
+    """
+
+    def __init__(self, params: list[torch.Tensor], x: torch.Tensor, y: torch.Tensor) -> None:
+        k, b = x.shape[:2]
+        hidden, da = params[0].shape[2], y.shape[2]
+        self.h1, self.h2, self.g1, self.g2 = (torch.empty(k, b, hidden) for _ in range(4))
+        self.pred_t = torch.empty(k, da, b)  # the output layer's product, (da, B) per model
+        self.gw3_t = torch.empty(k, da, hidden)
+        self.grads = [torch.empty_like(p) for p in params]
+        self.scratch = [torch.empty_like(p) for p in params]
+
+
 def _gradients(
-    params: list[torch.Tensor], x: torch.Tensor, y: torch.Tensor, w: torch.Tensor, delta: float
+    params: list[torch.Tensor],
+    x: torch.Tensor,
+    y: torch.Tensor,
+    w: torch.Tensor,
+    delta: float,
+    ws: _Workspace,
 ) -> list[torch.Tensor]:
     """Gradients of L_k = (1/B) sum_i w_i mean_a Huber_delta(f_k(x_i) - y_i) for every model k at once.
 
     ``x`` (K, B, dx), ``y`` (K, B, da), ``w`` (K, B); returns the gradients in the order of ``params``
-    (W1, b1, W2, b2, W3, b3). Huber's derivative is clamp(r, -delta, delta); ReLU's passes where h > 0.
+    (W1, b1, W2, b2, W3, b3), written into ``ws.grads`` (valid until the next call). Huber's derivative
+    is clamp(r, -delta, delta); ReLU's passes where h > 0.
     """
     w1, b1, w2, b2, w3, b3 = params
-    h1 = torch.relu(torch.baddbmm(b1, x, w1))
-    h2 = torch.relu(torch.baddbmm(b2, h1, w2))
+    gw1, gb1, gw2, gb2, gw3, gb3 = ws.grads
+    h1 = torch.baddbmm(b1, x, w1, out=ws.h1).relu_()
+    h2 = torch.baddbmm(b2, h1, w2, out=ws.h2).relu_()
     # the output layer as (da, H) x (H, B): the thin GEMM in its fast orientation
-    pred = torch.baddbmm(b3.transpose(1, 2), w3.transpose(1, 2), h2.transpose(1, 2)).transpose(1, 2)
-    g3 = (pred - y).clamp_(-delta, delta).mul_(w[..., None] / (y.shape[1] * y.shape[2]))
-    gw3 = torch.bmm(g3.transpose(1, 2), h2).transpose(1, 2)  # (da, B) x (B, H), not (H, B) x (B, da)
-    relu_backward = torch.ops.aten.threshold_backward  # grad where h > 0, else 0 (autograd's own kernel)
-    g2 = relu_backward(torch.bmm(g3, w3.transpose(1, 2)), h2, 0.0)
-    gw2 = torch.bmm(h1.transpose(1, 2), g2)
-    g1 = relu_backward(torch.bmm(g2, w2.transpose(1, 2)), h1, 0.0)
-    gw1 = torch.bmm(x.transpose(1, 2), g1)
-    return [gw1, g1.sum(1, keepdim=True), gw2, g2.sum(1, keepdim=True), gw3, g3.sum(1, keepdim=True)]
+    pred_t = torch.baddbmm(b3.transpose(1, 2), w3.transpose(1, 2), h2.transpose(1, 2), out=ws.pred_t)
+    g3 = (pred_t.transpose(1, 2) - y).clamp_(-delta, delta).mul_(w[..., None] / (y.shape[1] * y.shape[2]))
+    gw3.copy_(torch.bmm(g3.transpose(1, 2), h2, out=ws.gw3_t).transpose(1, 2))  # (da, B) x (B, H)
+    # grad where h > 0, else 0 (autograd's own ReLU-backward kernel), in place
+    relu_backward = torch.ops.aten.threshold_backward.grad_input
+    g2 = relu_backward(torch.bmm(g3, w3.transpose(1, 2), out=ws.g2), h2, 0.0, grad_input=ws.g2)
+    torch.bmm(h1.transpose(1, 2), g2, out=gw2)
+    g1 = relu_backward(torch.bmm(g2, w2.transpose(1, 2), out=ws.g1), h1, 0.0, grad_input=ws.g1)
+    torch.bmm(x.transpose(1, 2), g1, out=gw1)
+    for g, gb in ((g1, gb1), (g2, gb2), (g3, gb3)):
+        torch.sum(g, 1, keepdim=True, out=gb)
+    return ws.grads
 
 
 def _adam_step(
@@ -105,17 +137,21 @@ def _adam_step(
     coef: torch.Tensor,
     step: int,
     lr: float,
+    scratch: list[torch.Tensor],
     betas: tuple[float, float] = (0.9, 0.999),
     eps: float = 1e-8,
 ) -> None:
-    """torch.optim.Adam's update (default options) on gradients scaled by the per-model clip ``coef``."""
+    """torch.optim.Adam's update (default options) on gradients scaled by the per-model clip ``coef``.
+
+    Scales ``grads`` in place; ``scratch`` holds one buffer shaped like each parameter.
+    """
     b1, b2 = betas
     c1, c2 = 1 - b1**step, 1 - b2**step
-    for p, grad, (m, v) in zip(params, grads, moments, strict=True):
-        g = grad * coef.view(-1, *([1] * (p.dim() - 1)))
+    for p, g, (m, v), tmp in zip(params, grads, moments, scratch, strict=True):
+        g.mul_(coef.view(-1, *([1] * (p.dim() - 1))))
         m.mul_(b1).add_(g, alpha=1 - b1)
         v.mul_(b2).addcmul_(g, g, value=1 - b2)
-        p.addcdiv_(m, (v / c2).sqrt_().add_(eps), value=-lr / c1)
+        p.addcdiv_(m, torch.div(v, c2, out=tmp).sqrt_().add_(eps), value=-lr / c1)
 
 
 def train(
@@ -171,6 +207,7 @@ def train(
     out: dict[int, Policies] = {}
     if 0 in budgets:
         out[0] = Policies([p.numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
+    work: _Workspace | None = None
     full_w = ws * (torch.arange(n_max)[None, :] < sizes[:, None]) * (n_max / sizes[:, None])
     for step in range(1, max(budgets) + 1):
         if batch is None:
@@ -180,10 +217,15 @@ def train(
             u = torch.stack([torch.rand(batch, generator=g) for g in gens])[groups]
             idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
-        grads = _gradients(params, xb, yb, wb, huber_delta)
-        sq = sum((g.pow(2).flatten(1).sum(1) for g in grads), torch.zeros(k))  # the floats of sum(...)
+        if work is None:
+            work = _Workspace(params, xb, yb)
+        grads = _gradients(params, xb, yb, wb, huber_delta, work)
+        sq = sum(
+            (torch.mul(g, g, out=t).flatten(1).sum(1) for g, t in zip(grads, work.scratch, strict=True)),
+            torch.zeros(k),
+        )  # the floats of sum(g.pow(2)...)
         coef = torch.clamp(clip / (sq.sqrt() + 1e-6), max=1.0)  # per-model global-norm clipping
-        _adam_step(params, grads, moments, coef, step, lr)
+        _adam_step(params, grads, moments, coef, step, lr, work.scratch)
         if step in budgets:
             out[step] = Policies([p.numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
     return out
