@@ -25,7 +25,12 @@ SMOKE_ROWS = ("BC", "PACER (paper)", "PACER (default)")
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m recipes.franka_wipe", description=__doc__)
-    p.add_argument("--out", type=Path, default=None, help="work folder (default outputs/franka_wipe[_smoke])")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="work folder (default outputs/franka_wipe[_smoke]); stages are reused while their inputs hold",
+    )
     p.add_argument("--doc", type=Path, default=None, help="report path (default docs/results/franka_wipe.md)")
     p.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

@@ -3,9 +3,12 @@
 Two sets of demonstrations come from the same generator, perturbations and seeds: the open arc (0.9 of the
 circle, the main table and the ablations) and the full circle (start = end, the paper's Fig. 1; the rows
 ``..., full circle``), each with its own curations and its own env for the rollouts (``arc_fraction``).
-Every stage writes its outputs under ``out`` and is skipped when they already exist, so an interrupted run
-resumes where it stopped. Training runs ``lerobot-train`` (Appendix B settings, same data and epochs for
-every method); evaluation runs in-process (:mod:`recipes.franka_wipe.evaluate`).
+Every stage writes its outputs under ``out`` and is skipped when they exist and were made from the
+same inputs (:mod:`recipes.stages`: the demo options, the bytes of the dataset a curation or training
+read, the checkpoint an evaluation loads, the code of each), so an interrupted run resumes where it
+stopped and a changed input redoes exactly the stages that depend on it. Training runs ``lerobot-train``
+(Appendix B settings, same data and epochs for every method); evaluation runs in-process
+(:mod:`recipes.franka_wipe.evaluate`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,6 @@ import dataclasses
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -24,6 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..stages import (
+    Stage,
+    checkpoint_digest,
+    dataset_digest,
+    package_versions,
+    portable,
+    source_digest,
+)
 from .demos import DemoConfig, generate_demos, write_dataset
 
 BIN = Path(sys.executable).parent
@@ -187,16 +197,30 @@ def train_command(method: Method, data: Path, out: Path, seed: int, batch: int, 
     return cmd + list(method.policy_args)
 
 
+LIBRARIES = ("lerobot", "torch", "numpy")
+"""Distributions whose versions are part of every stage's inputs (they write, train and roll out)."""
+ENV_CODE = "recipes/envs/lerobot_env_pacer_wipe"
+
+
 def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False) -> dict:
     """Raw demonstrations and their curations; returns the curation commands (``commands``)."""
     data = cfg.data_dir(full_circle)
     raw = data / "raw"
-    if not (raw / "meta" / "info.json").exists():
-        shutil.rmtree(raw, ignore_errors=True)
+    demo_config = cfg.demo_config(full_circle)
+    demos_stage = Stage(
+        raw,
+        {
+            "demos": dataclasses.asdict(demo_config),
+            "code": source_digest("recipes/franka_wipe/demos.py", ENV_CODE),
+            "versions": package_versions(*LIBRARIES),
+        },
+    )
+    if not demos_stage.reusable(cfg.say):
         what = "full-circle" if full_circle else "open-arc"
         cfg.say(f"generating {cfg.demos.n_demos} {what} demonstrations -> {raw}")
-        demos = generate_demos(cfg.demo_config(full_circle))
-        write_dataset(demos, raw)
+        write_dataset(generate_demos(demo_config), raw)
+        demos_stage.done()
+    raw_digest = dataset_digest(raw)
     facts: dict = {"commands": {}}
     for key in sorted(curations):
         dst = data / f"curated_{key}"
@@ -204,12 +228,21 @@ def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False)
         cmd += list(CURATIONS[key])
         shown = f"OUT/{data.name}/curated_{key}"
         facts["commands"][key] = " ".join(["pacer-curate", f"OUT/{data.name}/raw", shown, *cmd[4:]])
-        if not (dst / "meta" / "info.json").exists():
-            shutil.rmtree(dst, ignore_errors=True)
+        stage = Stage(
+            dst,
+            {
+                "options": cmd[4:],
+                "raw": raw_digest,
+                "code": source_digest("pacer_curate"),
+                "versions": package_versions(*LIBRARIES),
+            },
+        )
+        if not stage.reusable(cfg.say):
             cfg.say(f"curating ({key}) -> {dst}")
             t0 = time.time()
             _run(cmd, data / f"curate_{key}.log")
             (data / f"curate_{key}.seconds").write_text(f"{time.time() - t0:.1f}")
+            stage.done()
     return facts
 
 
@@ -252,7 +285,7 @@ def episode_lengths(root: Path) -> list[int]:
 
 
 def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
-    """Train one (method, seed) with lerobot-train (skipped if done) and roll it out (skipped if done)."""
+    """Train one (method, seed) with lerobot-train and roll it out, each skipped while its inputs hold."""
     data = cfg.data_dir(method.full_circle) / f"curated_{method.curation}"
     run = cfg.out / "train" / method.slug / f"seed{seed}"
     result_path = cfg.out / "eval" / method.slug / f"seed{seed}.json"
@@ -260,16 +293,35 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
     cmd = train_command(method, data, run, seed, batch, steps)
     pretrained = run / "checkpoints" / "last" / "pretrained_model"
     _wait_for_other_run(run, pretrained)
-    if not (pretrained / "model.safetensors").exists():
-        shutil.rmtree(run, ignore_errors=True)
+    training = Stage(
+        run,
+        {
+            "command": portable(cmd[1:], out=cfg.out),
+            "data": dataset_digest(data),
+            "code": source_digest("policies"),
+            "versions": package_versions(*LIBRARIES),
+        },
+    )
+    if not training.reusable(cfg.say):
         cfg.say(f"training {method.name} seed {seed} ({steps} steps, batch {batch})")
         t0 = time.time()
         run.parent.mkdir(parents=True, exist_ok=True)  # lerobot-train creates `run` itself
         _lock(run).write_text(str(os.getpid()))
         _run(cmd, cfg.out / "logs" / f"train_{method.slug}_seed{seed}.log")
         (run / "train.seconds").write_text(f"{time.time() - t0:.1f}")
+        training.done()
         _lock(run).unlink(missing_ok=True)
-    if not result_path.exists():
+    eval_args = [str(cfg.n_rollouts), str(cfg.episode_length), str(method.arc_fraction)]
+    evaluation = Stage(
+        result_path,
+        {
+            "rollouts": eval_args,
+            "model": checkpoint_digest(pretrained),
+            "code": source_digest("recipes/franka_wipe/evaluate.py", ENV_CODE, "policies"),
+            "versions": package_versions(*LIBRARIES),
+        },
+    )
+    if not evaluation.reusable(cfg.say):
         cfg.say(f"evaluating {method.name} seed {seed} ({cfg.n_rollouts} rollouts)")
         t0 = time.time()
         # In a subprocess: in-process torch rollouts in several worker threads were seen to hang.
@@ -290,8 +342,8 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
             eval_s=time.time() - t0,
             arc_fraction=method.arc_fraction,
         )
-        result_path.parent.mkdir(parents=True, exist_ok=True)
         result_path.write_text(json.dumps(res))
+        evaluation.done()
     return json.loads(result_path.read_text())
 
 

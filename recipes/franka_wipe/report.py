@@ -202,7 +202,8 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         f"- Command: `{command}`",
         f"- Machine: {describe_machine()}",
         f"- Finished: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; wall time of this invocation "
-        f"{result['wall_s'] / 60:.1f} min (stages already on disk are reused, see `--out`)",
+        f"{result['wall_s'] / 60:.1f} min (stages already on disk are reused while their inputs hold, "
+        "see `--out` and `recipes/stages.py`)",
         f"- Demonstrations: {d.n_demos} demos, {d.perturb_rate:g} perturbed segments per demo of "
         f"{d.perturb_length} frames, bias {d.perturb_magnitude:g} m/s ({d.perturb_direction} direction), "
         f"durations {d.duration_range[0]:g}-"

@@ -20,7 +20,12 @@ ROOT = Path(__file__).resolve().parents[2]
 def parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m recipes.hopper", description=__doc__.splitlines()[0])
     p.add_argument("--smoke", action="store_true", help="tiny sizes; writes the doc into --work, not docs/")
-    p.add_argument("--work", type=Path, default=None, help="work directory (default outputs/hopper[_smoke])")
+    p.add_argument(
+        "--work",
+        type=Path,
+        default=None,
+        help="work directory (default outputs/hopper[_smoke]); its stages are reused while their inputs hold",
+    )
     p.add_argument("--doc", type=Path, default=None, help="results markdown (default docs/results/hopper.md)")
     p.add_argument("--n-demos", type=int)
     p.add_argument("--episode-length", type=int)

@@ -1,6 +1,7 @@
 """The Hopper-v4 experiment of the paper (Sec. 4, Table 1), end to end.
 
-Stages (each cached under --work, so an interrupted run resumes where it stopped):
+Stages (each cached under --work and reused while its inputs hold, `recipes.stages`: an interrupted run
+resumes where it stopped, and a changed input redoes exactly the stages that depend on it):
   1. demos:    imperfect expert rollouts as a LeRobot dataset (`demos.py`)
   2. curate:   `pacer-curate DEMOS CURATED` (adds pacer.phase / pacer.weight / pacer.action)
   3. train:    `lerobot-train --policy.type=<method>` for every method x seed, same data and budget
@@ -14,7 +15,6 @@ import json
 import math
 import os
 import shlex
-import shutil
 import subprocess
 import sys
 import time
@@ -22,8 +22,16 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pacer_curate.schema import CURATION_PATH
 from recipes.machine import describe_machine
+from recipes.stages import (
+    Stage,
+    checkpoint_digest,
+    dataset_digest,
+    package_versions,
+    portable,
+    source_digest,
+    tree_digest,
+)
 
 from .expert import EXPERT_DIR, expert_record
 
@@ -41,6 +49,9 @@ SETTINGS = ("clean", "perturbed")
 REPO_ID = "pacer/hopper_demos"
 EVAL_SEED_BASE = 100_000  # evaluation episodes never reuse a demo's reset seed
 BIN = Path(sys.executable).parent
+LIBRARIES = ("lerobot", "torch", "numpy", "gymnasium", "mujoco")
+"""Distributions whose versions are part of every stage's inputs (they simulate, write, train, roll out)."""
+ENV_CODE = "recipes/envs/lerobot_env_pacer_hopper"
 
 
 @dataclass
@@ -155,13 +166,59 @@ class Runner:
         return self.run_dir(method, seed) / "checkpoints" / "last" / "pretrained_model"
 
     # -- stages ----------------------------------------------------------------------------------------
+    def stage(self, result: Path, **inputs) -> Stage:
+        """A stage of this work folder: ``inputs`` plus the versions of the libraries every stage uses."""
+        return Stage(result, {**inputs, "versions": package_versions(*LIBRARIES)})
+
+    def demos_stage(self) -> Stage:
+        p = self.plan
+        return self.stage(
+            self.demos_dir,
+            n_demos=p.n_demos,
+            seed=p.demo_seed,
+            episode_length=p.episode_length,
+            expert=tree_digest(EXPERT_DIR) if p.expert else None,
+            code=source_digest("recipes/hopper/demos.py", "recipes/hopper/expert.py", ENV_CODE),
+        )
+
+    def curate_stage(self, method: str) -> Stage:
+        return self.stage(
+            self.curated_for(method),
+            options=list(self.curate_options(method)),
+            demos=dataset_digest(self.demos_dir),
+            code=source_digest("pacer_curate"),
+        )
+
+    def train_stage(self, method: str, seed: int, args: list[str]) -> Stage:
+        return self.stage(
+            self.run_dir(method, seed),
+            command=portable(args, work=self.work),
+            data=dataset_digest(self.curated_for(method)),
+            code=source_digest("policies"),
+        )
+
+    def eval_stage(self, method: str, seed: int, setting: str, out: Path) -> Stage:
+        p = self.plan
+        return self.stage(
+            out,
+            setting=setting,
+            episodes=p.episodes,
+            start=EVAL_SEED_BASE + 1000 * seed,
+            episode_length=p.episode_length,
+            backend=p.eval_backend,
+            model=checkpoint_digest(self.checkpoint(method, seed)),
+            code=source_digest("recipes/hopper/evaluate.py", ENV_CODE, "policies"),
+        )
+
+    # -- stages ----------------------------------------------------------------------------------------
     def demos(self) -> dict:
         summary_file = self.work / "demos.json"
-        if summary_file.exists() and (self.demos_dir / "meta" / "info.json").exists():
+        stage = self.demos_stage()
+        if stage.reusable(self.log) and summary_file.exists():
             return json.loads(summary_file.read_text())
         from .demos import make_demos, summarise
 
-        shutil.rmtree(self.demos_dir, ignore_errors=True)
+        stage.clear()
         p = self.plan
         self.log(f"demos: {p.n_demos} rollouts ({'expert' if p.expert else 'random actions'})")
         demos = make_demos(
@@ -173,6 +230,7 @@ class Runner:
             f"--episode-length {p.episode_length}" + ("" if p.expert else " --random-expert")
         )
         summary_file.write_text(json.dumps(summary, indent=2) + "\n")
+        stage.done()
         return summary
 
     def curate(self) -> dict:
@@ -187,14 +245,15 @@ class Runner:
         out = {}
         for method in rows:
             curated = self.curated_for(method)
-            if not (curated / CURATION_PATH).exists():
+            stage = self.curate_stage(method)
+            if not stage.reusable(self.log):
                 exe = BIN / "pacer-curate"
                 if not exe.exists():
                     raise RuntimeError(f"{exe} not found: install the project with `make install`")
-                shutil.rmtree(curated, ignore_errors=True)
                 self.log(f"curate: pacer-curate {shlex.join(self.curate_options(method))}")
                 cmd = [str(exe), str(self.demos_dir), str(curated), "--quiet", *self.curate_options(method)]
                 self.run(cmd, self.work / f"logs/curate_{method}.log")
+                stage.done()
             # the run record already holds the trust's detection metrics against `ground_truth.corrupted`
             record = CurationReport.read(curated)
             if record.detection is None:
@@ -209,18 +268,20 @@ class Runner:
             raise ValueError("--jobs > 1 needs --train-backend lerobot-train (one process per training)")
         budget = {m: {"steps": p.train_steps(m, n_frames), "batch_size": p.batch(m)} for m in p.methods}
         # seed by seed, so a run cut short can be resumed or reported with the seeds it finished (--seeds)
-        todo = [(m, s) for s in p.seeds for m in p.methods if not self.checkpoint(m, s).exists()]
+        todo = []
+        for s in p.seeds:
+            for m in p.methods:
+                stage = self.train_stage(m, s, self.train_args(m, s, **budget[m]))
+                if not stage.reusable(self.log):
+                    todo.append((m, s, stage))
         with ThreadPoolExecutor(max_workers=max(1, p.jobs)) as pool:
-            for fut in [pool.submit(self.train_one, m, s, **budget[m]) for m, s in todo]:
+            for fut in [pool.submit(self.train_one, m, s, stage, **budget[m]) for m, s, stage in todo]:
                 fut.result()
         return budget
 
-    def train_one(self, method: str, seed: int, *, steps: int, batch_size: int) -> None:
-        p = self.plan
-        out = self.run_dir(method, seed)
-        shutil.rmtree(out, ignore_errors=True)
-        self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch_size})")
-        args = [
+    def train_args(self, method: str, seed: int, *, steps: int, batch_size: int) -> list[str]:
+        """The `lerobot-train` arguments of one (method, seed)."""
+        return [
             f"--dataset.repo_id={REPO_ID}_pacer",
             f"--dataset.root={self.curated_for(method)}",
             f"--policy.type={'pacer' if method in PACER_ROWS else method}",
@@ -233,16 +294,23 @@ class Runner:
             "--num_workers=0",
             f"--seed={seed}",
             "--wandb.enable=false",
-            f"--output_dir={out}",
+            f"--output_dir={self.run_dir(method, seed)}",
             *(["--policy.warmup_steps=" + str(max(1, steps // 3))] if method == "pacer_ileed" else []),
-            *p.extra_train_args.get(method, []),
+            *self.plan.extra_train_args.get(method, []),
         ]
+
+    def train_one(self, method: str, seed: int, stage: Stage, *, steps: int, batch_size: int) -> None:
+        p = self.plan
+        stage.clear()
+        self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch_size})")
+        args = self.train_args(method, seed, steps=steps, batch_size=batch_size)
         if p.train_backend == "inprocess":
             self.commands.append(shlex.join(["lerobot-train", *args]))
             self.timed(f"train {method}", train_inprocess, args)
         else:
             log = self.work / "logs" / f"train_{method}_seed{seed}.log"
             self.timed(f"train {method}", self.run, [str(BIN / "lerobot-train"), *args], log)
+        stage.done()
 
     def evaluate(self) -> dict:
         """Per-episode returns, keyed [method][setting][seed]."""
@@ -254,7 +322,8 @@ class Runner:
             for setting in SETTINGS:
                 for seed in p.seeds:
                     out = self.work / "eval" / f"{method}_seed{seed}_{setting}.json"
-                    if not out.exists():
+                    stage = self.eval_stage(method, seed, setting, out)
+                    if not stage.reusable(self.log):
                         start = EVAL_SEED_BASE + 1000 * seed
                         ckpt = self.checkpoint(method, seed)
                         self.log(f"eval: {method} seed {seed} {setting}")
@@ -277,6 +346,7 @@ class Runner:
                             )
                         out.parent.mkdir(parents=True, exist_ok=True)
                         out.write_text(json.dumps({"returns": rets, "start_seed": start}) + "\n")
+                        stage.done()
                     rets = json.loads(out.read_text())["returns"]
                     results.setdefault(method, {}).setdefault(setting, {})[seed] = rets
         return results

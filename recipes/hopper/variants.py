@@ -55,9 +55,11 @@ def run_variant(main: Path, work: Path, main_plan: dict, curate_args: list[str],
     """Curate the main run's demos with `curate_args`, then train and evaluate PACER as the main run did."""
     plan = Plan(**{**main_plan, "methods": ("pacer",), "curate_args": tuple(curate_args), "jobs": jobs})
     work.mkdir(parents=True, exist_ok=True)
-    if not (work / "demos.json").exists():
+    if not (work / "demos.json").exists():  # the main run's demos, with their stage record (recipes.stages)
         shutil.copytree(main / "demos", work / "demos", dirs_exist_ok=True)
-        shutil.copy2(main / "demos.json", work / "demos.json")
+        for name in ("demos.json", "demos.stage.json"):
+            if (main / name).exists():
+                shutil.copy2(main / name, work / name)
     result = Runner(plan, work).run_all()
     result["phase_end"] = phase_at_the_end(work / "curated")
     return result

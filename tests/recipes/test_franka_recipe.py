@@ -105,3 +105,10 @@ def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     assert "full circle" in text.split("## Training commands", 1)[1]
     for png in ("franka_wipe_demos.png", "franka_wipe_demos_full_circle.png", "franka_wipe_rollouts.png"):
         assert (doc.parent / png).stat().st_size > 1000
+
+    # run again: every stage's inputs hold, so nothing is generated, curated, trained or rolled out again
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    redone = [m for m in ("generating", "curating", "training", "evaluating", "redoing") if m in again.stdout]
+    assert redone == [], again.stdout[-2000:]
+    assert doc.read_text().split("## Training commands")[1] == text.split("## Training commands")[1]
