@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -13,7 +14,7 @@ import pytest
 pytest.importorskip("lerobot_env_pacer_wipe")
 
 from recipes.franka_wipe.__main__ import config_from, parse  # noqa: E402
-from recipes.franka_wipe.experiment import FULL_CIRCLE, METHODS, summarise, train_steps  # noqa: E402
+from recipes.franka_wipe.experiment import FULL_CIRCLE, METHODS, run, summarise, train_steps  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -106,9 +107,12 @@ def test_smoke_run_writes_the_report_and_both_figures(tmp_path) -> None:
     for png in ("franka_wipe_demos.png", "franka_wipe_demos_full_circle.png", "franka_wipe_rollouts.png"):
         assert (doc.parent / png).stat().st_size > 1000
 
-    # run again: every stage's inputs hold, so nothing is generated, curated, trained or rolled out again
-    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
-    redone = [m for m in ("generating", "curating", "training", "evaluating", "redoing") if m in again.stdout]
-    assert redone == [], again.stdout[-2000:]
-    assert doc.read_text().split("## Training commands")[1] == text.split("## Training commands")[1]
+    # the same run again (in this process, without the figures and report): every stage's inputs hold,
+    # so nothing is generated, curated, trained or rolled out again, and the results are the recorded ones
+    cfg = config_from(parse(["--smoke", "--out", str(out)]))
+    said: list[str] = []
+    cfg.say = said.append  # type: ignore[method-assign]
+    again = run(cfg)
+    assert said == []
+    first = json.loads((out / "eval" / "pacer__default" / "seed0.json").read_text())
+    assert again["results"]["PACER (default)"][0]["rollouts"] == first["rollouts"]
