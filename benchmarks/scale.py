@@ -970,9 +970,13 @@ bin per demo:
   kernels on these cache-sized blocks hold the GIL long enough that two threads ran no faster than one.
   The `default, --jobs 1` row of the arrays table is the same case in one process. `--engine ray` keeps it
   in the driver (`jobs=1`): forking a Ray driver is not safe.
-* **Noise.** Times on this VM vary by up to about 20% between runs of the same code (the first touch of
-  fresh memory is slow here, and the CPU share varies): the 36k-frame start-up target sits within that
-  margin of its 4 s limit, the 1M-frame ones well inside theirs.
+* **Noise and machines.** Times on this VM vary by up to about 20% between runs of the same code (the
+  first touch of fresh memory is slow here, and the CPU share varies), and more between the VM's CPUs:
+  on the Intel Xeon (AVX-512) of 2026-12-16 every target above was met (the 36k-frame fresh process in
+  3.1-5.5 s, the 1M-frame default in 40.6 s); on the AMD EPYC (AVX2) of 2026-12-17 the same code and
+  cases ran 1.5-2.4x slower, the 36k-frame targets were missed (6.5-11.6 s against 4 s; the learned
+  phase is most of it: 3.9 of 4.5 s when that curation was profiled in one process) and the 1M-frame
+  default came within 4-5 s of its 60 s limit. Compare rows only within one page.
 
 ## Where the memory goes
 

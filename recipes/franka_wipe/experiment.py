@@ -292,7 +292,7 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
     batch, steps = train_steps(method, episode_lengths(data), cfg.epochs)
     cmd = train_command(method, data, run, seed, batch, steps)
     pretrained = run / "checkpoints" / "last" / "pretrained_model"
-    _wait_for_other_run(run, pretrained)
+    _wait_for_other_run(run)
     training = Stage(
         run,
         {
@@ -351,10 +351,13 @@ def _lock(run: Path) -> Path:
     return run.parent / f"{run.name}.RUNNING.pid"
 
 
-def _wait_for_other_run(run: Path, pretrained: Path) -> None:
-    """If another process is training this run (its lock names a live process), wait for it."""
+def _wait_for_other_run(run: Path) -> None:
+    """If another process is training this run (its lock names a live process), wait until it is recorded.
+
+    The lock goes only after the run's stage record is written, so a run seen here is either done or not.
+    """
     lock = _lock(run)
-    while lock.exists() and not (pretrained / "model.safetensors").exists():
+    while lock.exists():
         try:
             os.kill(int(lock.read_text()), 0)
         except (OSError, ValueError):
