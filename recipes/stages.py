@@ -18,6 +18,7 @@ recipe's evaluator for an evaluation.
 from __future__ import annotations
 
 import fnmatch
+import functools
 import hashlib
 import json
 import os
@@ -62,8 +63,12 @@ def checkpoint_digest(pretrained: Path) -> str:
     return tree_digest(pretrained, include=CHECKPOINT_FILES)
 
 
+@functools.cache
 def source_digest(*paths: str) -> str:
-    """The digest of the Python sources under ``paths`` (files or folders, relative to the repository)."""
+    """The digest of the Python sources under ``paths`` (files or folders, relative to the repository).
+
+    Computed once per process: a recipe asks for the same sources at every stage.
+    """
     h = hashlib.sha256()
     for rel in paths:
         path = REPO / rel
@@ -73,8 +78,9 @@ def source_digest(*paths: str) -> str:
     return h.hexdigest()
 
 
+@functools.cache
 def package_versions(*names: str) -> dict[str, str]:
-    """Installed versions of the named distributions ("absent" where one is not installed)."""
+    """Installed versions of the named distributions ("absent" where one is not installed); do not mutate."""
     out = {}
     for name in names:
         try:
@@ -100,6 +106,11 @@ class Stage:
 
     result: Path
     inputs: dict[str, Any]
+
+    @classmethod
+    def with_versions(cls, result: Path, libraries: Iterable[str], **inputs: Any) -> Stage:
+        """A stage whose inputs also hold the installed versions of ``libraries``."""
+        return cls(result, {**inputs, "versions": package_versions(*libraries)})
 
     @property
     def record(self) -> Path:

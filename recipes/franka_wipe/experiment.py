@@ -26,14 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..stages import (
-    Stage,
-    checkpoint_digest,
-    dataset_digest,
-    package_versions,
-    portable,
-    source_digest,
-)
+from .. import stages
 from .demos import DemoConfig, generate_demos, write_dataset
 
 BIN = Path(sys.executable).parent
@@ -207,20 +200,18 @@ def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False)
     data = cfg.data_dir(full_circle)
     raw = data / "raw"
     demo_config = cfg.demo_config(full_circle)
-    demos_stage = Stage(
+    demos_stage = stages.Stage.with_versions(
         raw,
-        {
-            "demos": dataclasses.asdict(demo_config),
-            "code": source_digest("recipes/franka_wipe/demos.py", ENV_CODE),
-            "versions": package_versions(*LIBRARIES),
-        },
+        LIBRARIES,
+        demos=dataclasses.asdict(demo_config),
+        code=stages.source_digest("recipes/franka_wipe/demos.py", ENV_CODE),
     )
     if not demos_stage.reusable(cfg.say):
         what = "full-circle" if full_circle else "open-arc"
         cfg.say(f"generating {cfg.demos.n_demos} {what} demonstrations -> {raw}")
         write_dataset(generate_demos(demo_config), raw)
         demos_stage.done()
-    raw_digest = dataset_digest(raw)
+    raw_digest = stages.dataset_digest(raw)
     facts: dict = {"commands": {}}
     for key in sorted(curations):
         dst = data / f"curated_{key}"
@@ -228,14 +219,8 @@ def prepare_data(cfg: RunConfig, curations: set[str], full_circle: bool = False)
         cmd += list(CURATIONS[key])
         shown = f"OUT/{data.name}/curated_{key}"
         facts["commands"][key] = " ".join(["pacer-curate", f"OUT/{data.name}/raw", shown, *cmd[4:]])
-        stage = Stage(
-            dst,
-            {
-                "options": cmd[4:],
-                "raw": raw_digest,
-                "code": source_digest("pacer_curate"),
-                "versions": package_versions(*LIBRARIES),
-            },
+        stage = stages.Stage.with_versions(
+            dst, LIBRARIES, options=cmd[4:], raw=raw_digest, code=stages.source_digest("pacer_curate")
         )
         if not stage.reusable(cfg.say):
             cfg.say(f"curating ({key}) -> {dst}")
@@ -293,14 +278,12 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
     cmd = train_command(method, data, run, seed, batch, steps)
     pretrained = run / "checkpoints" / "last" / "pretrained_model"
     _wait_for_other_run(run)
-    training = Stage(
+    training = stages.Stage.with_versions(
         run,
-        {
-            "command": portable(cmd[1:], out=cfg.out),
-            "data": dataset_digest(data),
-            "code": source_digest("policies"),
-            "versions": package_versions(*LIBRARIES),
-        },
+        LIBRARIES,
+        command=stages.portable(cmd[1:], out=cfg.out),
+        data=stages.dataset_digest(data),
+        code=stages.source_digest("policies"),
     )
     if not training.reusable(cfg.say):
         cfg.say(f"training {method.name} seed {seed} ({steps} steps, batch {batch})")
@@ -312,14 +295,12 @@ def train_and_eval(cfg: RunConfig, method: Method, seed: int) -> dict:
         training.done()
         _lock(run).unlink(missing_ok=True)
     eval_args = [str(cfg.n_rollouts), str(cfg.episode_length), str(method.arc_fraction)]
-    evaluation = Stage(
+    evaluation = stages.Stage.with_versions(
         result_path,
-        {
-            "rollouts": eval_args,
-            "model": checkpoint_digest(pretrained),
-            "code": source_digest("recipes/franka_wipe/evaluate.py", ENV_CODE, "policies"),
-            "versions": package_versions(*LIBRARIES),
-        },
+        LIBRARIES,
+        rollouts=eval_args,
+        model=stages.checkpoint_digest(pretrained),
+        code=stages.source_digest("recipes/franka_wipe/evaluate.py", ENV_CODE, "policies"),
     )
     if not evaluation.reusable(cfg.say):
         cfg.say(f"evaluating {method.name} seed {seed} ({cfg.n_rollouts} rollouts)")

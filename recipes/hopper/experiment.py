@@ -22,16 +22,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from recipes import stages
 from recipes.machine import describe_machine
-from recipes.stages import (
-    Stage,
-    checkpoint_digest,
-    dataset_digest,
-    package_versions,
-    portable,
-    source_digest,
-    tree_digest,
-)
+from recipes.stages import Stage
 
 from .expert import EXPERT_DIR, expert_record
 
@@ -166,48 +159,48 @@ class Runner:
         return self.run_dir(method, seed) / "checkpoints" / "last" / "pretrained_model"
 
     # -- stages ----------------------------------------------------------------------------------------
-    def stage(self, result: Path, **inputs) -> Stage:
-        """A stage of this work folder: ``inputs`` plus the versions of the libraries every stage uses."""
-        return Stage(result, {**inputs, "versions": package_versions(*LIBRARIES)})
-
     def demos_stage(self) -> Stage:
         p = self.plan
-        return self.stage(
+        return Stage.with_versions(
             self.demos_dir,
+            LIBRARIES,
             n_demos=p.n_demos,
             seed=p.demo_seed,
             episode_length=p.episode_length,
-            expert=tree_digest(EXPERT_DIR) if p.expert else None,
-            code=source_digest("recipes/hopper/demos.py", "recipes/hopper/expert.py", ENV_CODE),
+            expert=stages.tree_digest(EXPERT_DIR) if p.expert else None,
+            code=stages.source_digest("recipes/hopper/demos.py", "recipes/hopper/expert.py", ENV_CODE),
         )
 
     def curate_stage(self, method: str) -> Stage:
-        return self.stage(
+        return Stage.with_versions(
             self.curated_for(method),
+            LIBRARIES,
             options=list(self.curate_options(method)),
-            demos=dataset_digest(self.demos_dir),
-            code=source_digest("pacer_curate"),
+            demos=stages.dataset_digest(self.demos_dir),
+            code=stages.source_digest("pacer_curate"),
         )
 
     def train_stage(self, method: str, seed: int, args: list[str]) -> Stage:
-        return self.stage(
+        return Stage.with_versions(
             self.run_dir(method, seed),
-            command=portable(args, work=self.work),
-            data=dataset_digest(self.curated_for(method)),
-            code=source_digest("policies"),
+            LIBRARIES,
+            command=stages.portable(args, work=self.work),
+            data=stages.dataset_digest(self.curated_for(method)),
+            code=stages.source_digest("policies"),
         )
 
     def eval_stage(self, method: str, seed: int, setting: str, out: Path) -> Stage:
         p = self.plan
-        return self.stage(
+        return Stage.with_versions(
             out,
+            LIBRARIES,
             setting=setting,
             episodes=p.episodes,
             start=EVAL_SEED_BASE + 1000 * seed,
             episode_length=p.episode_length,
             backend=p.eval_backend,
-            model=checkpoint_digest(self.checkpoint(method, seed)),
-            code=source_digest("recipes/hopper/evaluate.py", ENV_CODE, "policies"),
+            model=stages.checkpoint_digest(self.checkpoint(method, seed)),
+            code=stages.source_digest("recipes/hopper/evaluate.py", ENV_CODE, "policies"),
         )
 
     # -- stages ----------------------------------------------------------------------------------------
@@ -271,11 +264,12 @@ class Runner:
         todo = []
         for s in p.seeds:
             for m in p.methods:
-                stage = self.train_stage(m, s, self.train_args(m, s, **budget[m]))
+                args = self.train_args(m, s, **budget[m])
+                stage = self.train_stage(m, s, args)
                 if not stage.reusable(self.log):
-                    todo.append((m, s, stage))
+                    todo.append((m, s, args, stage))
         with ThreadPoolExecutor(max_workers=max(1, p.jobs)) as pool:
-            for fut in [pool.submit(self.train_one, m, s, stage, **budget[m]) for m, s, stage in todo]:
+            for fut in [pool.submit(self.train_one, m, s, a, stage, **budget[m]) for m, s, a, stage in todo]:
                 fut.result()
         return budget
 
@@ -299,11 +293,13 @@ class Runner:
             *self.plan.extra_train_args.get(method, []),
         ]
 
-    def train_one(self, method: str, seed: int, stage: Stage, *, steps: int, batch_size: int) -> None:
+    def train_one(
+        self, method: str, seed: int, args: list[str], stage: Stage, *, steps: int, batch_size: int
+    ) -> None:
+        """Run one training with ``args`` (:meth:`train_args`) and record its ``stage``."""
         p = self.plan
         stage.clear()
         self.log(f"train: {method} seed {seed} ({steps} steps, batch {batch_size})")
-        args = self.train_args(method, seed, steps=steps, batch_size=batch_size)
         if p.train_backend == "inprocess":
             self.commands.append(shlex.join(["lerobot-train", *args]))
             self.timed(f"train {method}", train_inprocess, args)

@@ -87,11 +87,11 @@ class _Workspace:
     of 20-26 s.
     """
 
-    def __init__(self, params: list[torch.Tensor], x: torch.Tensor, y: torch.Tensor) -> None:
-        k, b = x.shape[:2]
-        hidden, da = params[0].shape[2], y.shape[2]
-        self.h1, self.h2, self.g1, self.g2 = (torch.empty(k, b, hidden) for _ in range(4))
-        self.pred_t = torch.empty(k, da, b)  # the output layer's product, (da, B) per model
+    def __init__(self, params: list[torch.Tensor], rows: int) -> None:
+        """Buffers for a step over ``rows`` frames per model."""
+        k, hidden, da = params[0].shape[0], params[0].shape[2], params[4].shape[2]
+        self.h1, self.h2, self.g1, self.g2 = (torch.empty(k, rows, hidden) for _ in range(4))
+        self.pred_t = torch.empty(k, da, rows)  # the output layer's product, (da, B) per model
         self.gw3_t = torch.empty(k, da, hidden)
         self.grads = [torch.empty_like(p) for p in params]
         self.scratch = [torch.empty_like(p) for p in params]
@@ -207,7 +207,7 @@ def train(
     out: dict[int, Policies] = {}
     if 0 in budgets:
         out[0] = Policies([p.numpy().copy() for p in params], x_mean, x_std, a_mean, a_std)
-    work: _Workspace | None = None
+    work = _Workspace(params, n_max if batch is None else batch)
     full_w = ws * (torch.arange(n_max)[None, :] < sizes[:, None]) * (n_max / sizes[:, None])
     for step in range(1, max(budgets) + 1):
         if batch is None:
@@ -217,8 +217,6 @@ def train(
             u = torch.stack([torch.rand(batch, generator=g) for g in gens])[groups]
             idx = (u * sizes[:, None]).long()
             xb, yb, wb = xs[rows, idx], ys[rows, idx], ws[rows, idx]
-        if work is None:
-            work = _Workspace(params, xb, yb)
         grads = _gradients(params, xb, yb, wb, huber_delta, work)
         sq = sum(
             (torch.mul(g, g, out=t).flatten(1).sum(1) for g, t in zip(grads, work.scratch, strict=True)),
