@@ -77,7 +77,7 @@ def loop_path(s: np.ndarray, dim: int, task_seed: int = 0) -> np.ndarray:
         np.cos(4 * np.pi * s) - 1,
         np.sin(4 * np.pi * s),
     ]
-    return sum(c * b for c, b in zip(coeff, basis, strict=True))
+    return np.sum([c * b for c, b in zip(coeff, basis, strict=True)], axis=0)
 
 
 def make_loop_demos(

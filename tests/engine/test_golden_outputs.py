@@ -67,10 +67,12 @@ DEFAULT_CASES = {  # the default (not in the paper: consensus.py), re-recorded w
 }
 
 
-LEARNED_PHASE_ATOL = 1e-6
-"""The learned phase's training amplifies last-bit differences between CPUs to ~1e-7 (measured with
-``OPENBLAS_CORETYPE=Sandybridge NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 F16C AVX"`` against the AVX2 pins:
-2.7e-7 at most, weights and labels identical); a bin is 1e-2 wide."""
+LEARNED_PHASE_ATOL = 1e-5
+"""The learned phase's training amplifies last-bit differences between CPUs: 2.7e-7 at most with
+``OPENBLAS_CORETYPE=Sandybridge NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 F16C AVX"`` against the AVX2 pins, and
+2.1e-6 on an AVX-512 AMD EPYC (2026-12-22: the 400-step phase of the embedded demo; weights and labels
+identical to 1e-6). 1e-5 is still a thousandth of a bin (1e-2 wide); any change to what the phase computes
+moves it by far more."""
 
 
 def check_against_golden(
