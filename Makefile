@@ -38,7 +38,7 @@ test-all: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/ruff format --check pacer_curate tests
+	$(VENV)/bin/ruff format --check pacer_curate tests recipes benchmarks policies
 	$(VENV)/bin/mypy
 
 docs: $(STAMP)

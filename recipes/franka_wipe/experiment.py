@@ -23,6 +23,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -243,7 +244,7 @@ def curation_quality(cfg: RunConfig, key: str, full_circle: bool = False) -> dic
     names = ["pacer.weight", "pacer.phase", "pacer.action", "action", "ground_truth.corrupted"]
     cols = read_columns(root, names + ["episode_index", "frame_index"])
     bad = cols["ground_truth.corrupted"] > 0.5
-    det = detection_metrics(cols["pacer.weight"], bad)
+    det: dict[str, Any] = detection_metrics(cols["pacer.weight"], bad)
     # The generator is deterministic: regenerate the demos for the operator's unperturbed commands.
     clean = generate_demos(cfg.demo_config(full_circle)).clean_action.astype(np.float64)
     if clean.shape == cols["action"].shape:

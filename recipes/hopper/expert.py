@@ -23,6 +23,7 @@ def expert_record(expert_dir: Path = EXPERT_DIR) -> dict:
 def load_expert(expert_dir: Path = EXPERT_DIR) -> Policy:
     """Deterministic expert actions for a (11,) Hopper observation."""
     from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
     zip_path = Path(expert_dir) / "expert.zip"
     if not zip_path.exists():
@@ -30,7 +31,8 @@ def load_expert(expert_dir: Path = EXPERT_DIR) -> Policy:
             f"no expert at {zip_path}: train it with `python -m recipes.hopper.train_expert` (or use --smoke)"
         )
     algo = expert_record(expert_dir)["algo"]
-    model = {"sac": SAC, "td3": TD3, "ppo": PPO}[algo].load(zip_path, device="cpu")
+    algos: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
+    model = algos[algo].load(zip_path, device="cpu")
 
     def act(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]

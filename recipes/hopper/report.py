@@ -68,7 +68,7 @@ def claim_check(table: dict, method: str = "pacer", threshold: float = 0.5) -> d
         baselines = {m: v[setting]["mean"] for m, v in table.items() if m in BASELINES and setting in v}
         if method not in table or not baselines:
             continue
-        best = max(baselines, key=baselines.get)
+        best = max(baselines, key=baselines.__getitem__)
         gain = table[method][setting]["mean"] / baselines[best] - 1.0 if baselines[best] > 0 else float("nan")
         out[setting] = {
             "best_baseline": best,
@@ -79,7 +79,7 @@ def claim_check(table: dict, method: str = "pacer", threshold: float = 0.5) -> d
     return out
 
 
-def fmt(x: float, digits: int = 1) -> str:
+def fmt(x: float | None, digits: int = 1) -> str:
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 

@@ -17,18 +17,20 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import set_random_seed
 
 ENV_ID = "Hopper-v4"
-ALGOS = {"sac": SAC, "td3": TD3, "ppo": PPO}
+ALGOS: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
 
 
 def make_model(algo: str, env: gym.Env, seed: int) -> SAC | TD3 | PPO:
@@ -36,6 +38,8 @@ def make_model(algo: str, env: gym.Env, seed: int) -> SAC | TD3 | PPO:
     if algo == "sac":
         return SAC("MlpPolicy", env, learning_starts=10_000, seed=seed, device="cpu", verbose=0)
     if algo == "td3":
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise TypeError(f"TD3 needs a continuous (Box) action space, not {env.action_space}")
         n_act = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(n_act), 0.1 * np.ones(n_act))
         return TD3(
@@ -178,8 +182,10 @@ def finalize(
     args.out.mkdir(parents=True, exist_ok=True)
     final_env = gym.make(ENV_ID)
     final_env.reset(seed=args.seed + 2000)
-    rets, lens = evaluate_policy(
-        best, final_env, n_eval_episodes=10, deterministic=True, return_episode_rewards=True
+    # cast: SB3 types the result as the union of both modes; return_episode_rewards=True gives the lists
+    rets, lens = cast(
+        tuple[list[float], list[int]],
+        evaluate_policy(best, final_env, n_eval_episodes=10, deterministic=True, return_episode_rewards=True),
     )
     out_zip = args.out / "expert.zip"
     best.save(out_zip, exclude=["replay_buffer", "rollout_buffer"])

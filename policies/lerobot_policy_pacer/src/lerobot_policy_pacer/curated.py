@@ -114,6 +114,11 @@ class FrameLabels(nn.Module):
     to `model.safetensors` (they belong to the training dataset, which is re-read on `--resume`).
     """
 
+    # the buffers registered in __init__ (`weight` and `target` only where their table is given)
+    weight: Tensor
+    target: Tensor
+    filled: Tensor
+
     def __init__(self, index: np.ndarray, weight: np.ndarray | None, target: np.ndarray | None):
         super().__init__()
         self.has_weight = weight is not None

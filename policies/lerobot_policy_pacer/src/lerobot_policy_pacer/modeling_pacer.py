@@ -14,7 +14,7 @@ Every `forward(batch, reduction)` returns the (B,) per-sample losses for `reduct
 import logging
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -79,7 +79,16 @@ def reduce_loss(per_sample: Tensor, info: dict, reduction: str) -> tuple[Tensor,
     return per_sample.mean(), info
 
 
-class PolicyConstruction:
+if TYPE_CHECKING:
+    # Type checkers see the mixin as the `PreTrainedPolicy` it is always combined with (for its
+    # `super().__init__(config)` and `self.parameters()`). At run time it is a plain mixin:
+    # `PreTrainedPolicy` refuses a subclass without a `config_class` and a `name`.
+    from lerobot.policies.pretrained import PreTrainedPolicy as _MixinBase
+else:
+    _MixinBase = object
+
+
+class PolicyConstruction(_MixinBase):
     """What every policy here does on construction (a mixin, listed before `PreTrainedPolicy`).
 
     Check the config's vector features, refuse a dataset whose `action` holds the repaired targets
@@ -122,6 +131,10 @@ class WeightedMlpPolicy(PolicyConstruction, PreTrainedPolicy):
         if dataset_meta is not None:
             index, weight, target = self.frame_labels(dataset_meta, dataset_stats)
             if weight is not None or target is not None:
+                if index is None:
+                    raise ValueError(
+                        f"{type(self).__name__}.frame_labels gave weights/targets without an index"
+                    )
                 self.labels = FrameLabels(index, weight, target)
 
     # --- where weights and targets come from -------------------------------------------------------

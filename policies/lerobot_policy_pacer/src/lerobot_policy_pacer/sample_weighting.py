@@ -53,6 +53,9 @@ OPTION = f"--sample_weighting.type={PACER}"
 
 PerSampleLoss = Callable[[Any, dict[str, Tensor]], tuple[Tensor, dict]]
 
+INSTALLED = "serves_pacer"
+"""Attribute that marks the `make_sample_weighter` wrapper of :func:`install`."""
+
 
 def weight_stats(weight: Tensor) -> dict[str, float]:
     """Mean, minimum and fraction below LOW_TRUST of weights (logged as `sample_weight_<key>`)."""
@@ -94,6 +97,8 @@ class PacerWeighter(SampleWeighter):
     def compute_batch_weights(self, batch: dict) -> tuple[Tensor, dict]:
         """((B,) weights of the batch's frames, their statistics)."""
         weight, _ = self.labels.gather(batch)
+        if weight is None:  # the labels are built with a weight table in __init__
+            raise RuntimeError("PacerWeighter's frame labels have no weight table")
         return weight, weight_stats(weight)
 
     def get_stats(self) -> dict:
@@ -110,10 +115,11 @@ def act_per_sample_loss(policy: Any, batch: dict[str, Tensor]) -> tuple[Tensor, 
     l_i = B * sum_{valid entries of i} |a - a_hat| / n_valid + kl_weight * KL_i.
     """
     config = policy.config
+    model_batch: dict[str, Any] = batch  # ACT's model takes the camera images as a list
     if config.image_features:
-        batch = dict(batch)
-        batch[OBS_IMAGES] = [batch[key] for key in config.image_features]
-    actions_hat, (mu, log_sigma_x2) = policy.model(batch)
+        model_batch = dict(batch)
+        model_batch[OBS_IMAGES] = [batch[key] for key in config.image_features]
+    actions_hat, (mu, log_sigma_x2) = policy.model(model_batch)
     abs_err = F.l1_loss(batch[ACTION], actions_hat, reduction="none")  # (B, S, d_a)
     valid = ~batch["action_is_pad"].unsqueeze(-1)
     n_valid = (valid.sum() * abs_err.shape[-1]).clamp_min(1)
@@ -189,7 +195,7 @@ def add_per_sample_loss(policy: Any) -> None:
     """Give `policy` (this instance only) `forward(batch, reduction="none")` if its class lacks it."""
     if has_reduction(policy):
         return
-    per_sample_loss = PER_SAMPLE_LOSSES.get(getattr(policy, "name", None))
+    per_sample_loss = PER_SAMPLE_LOSSES.get(getattr(policy, "name", ""))
     if per_sample_loss is None:
         raise ValueError(
             f"{OPTION} needs policy.forward(batch, reduction='none') (LeRobot's weighted loss calls it), "
@@ -240,7 +246,7 @@ def install() -> None:
     Idempotent: the wrapper is marked, and installing again is a no-op.
     """
     original = lerobot_sample_weighting.make_sample_weighter
-    if getattr(original, "serves_pacer", False):
+    if getattr(original, INSTALLED, False):
         return
 
     @functools.wraps(original)
@@ -255,5 +261,5 @@ def install() -> None:
             return make_pacer_weighter(config, policy, device, dataset_root, dataset_repo_id)
         return original(config, policy, device, dataset_root=dataset_root, dataset_repo_id=dataset_repo_id)
 
-    make_sample_weighter.serves_pacer = True
+    setattr(make_sample_weighter, INSTALLED, True)
     lerobot_sample_weighting.make_sample_weighter = make_sample_weighter

@@ -78,13 +78,16 @@ class PacerHopperEnvConfig(EnvConfig):
     ) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """One vector env of `n_envs` copies; finished sub-envs freeze until the next rollout."""
         register()
-        env_cls = gym.vector.AsyncVectorEnv if (use_async_envs and n_envs > 1) else gym.vector.SyncVectorEnv
         kwargs = self.gym_kwargs
 
         def make_one() -> gym.Env:
             return gym.make(GYM_ID, disable_env_checker=self.disable_env_checker, **kwargs)
 
         fns = [freeze_after_episode_end(make_one) for _ in range(n_envs)]
-        extra = {"context": "forkserver"} if env_cls is gym.vector.AsyncVectorEnv else {}
-        vec = env_cls(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **extra)
+        autoreset_mode = gym.vector.AutoresetMode.SAME_STEP
+        vec: gym.vector.VectorEnv
+        if use_async_envs and n_envs > 1:
+            vec = gym.vector.AsyncVectorEnv(fns, autoreset_mode=autoreset_mode, context="forkserver")
+        else:
+            vec = gym.vector.SyncVectorEnv(fns, autoreset_mode=autoreset_mode)
         return {self.type: {0: vec}}

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvCreator
 
 from .perturbation import ActionPerturber, PerturbationSpec
 
@@ -24,6 +25,7 @@ class PacerHopperEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 125}
+    action_space: gym.spaces.Box
 
     def __init__(
         self,
@@ -36,15 +38,21 @@ class PacerHopperEnv(gym.Env):
         kwargs: dict[str, Any] = {"max_episode_steps": episode_length}
         if render_mode is not None:
             kwargs.update(render_mode=render_mode, width=render_size, height=render_size)
+        from gymnasium.envs.mujoco import MujocoEnv  # imported by gym.make of a MuJoCo task anyway
+
         self._env = gym.make(task, **kwargs)
+        simulator = self._env.unwrapped
+        action_space = self._env.action_space
+        if not isinstance(simulator, MujocoEnv) or not isinstance(action_space, gym.spaces.Box):
+            raise TypeError(f"task {task!r} is not a MuJoCo environment with a continuous (Box) action space")
         self._max_episode_steps = episode_length
         self.render_mode = render_mode
         self._render_size = render_size
         self._render_failed = False
         inner = self._env.observation_space
         self.observation_space = gym.spaces.Dict({"agent_pos": inner})
-        self.action_space = self._env.action_space
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self._env.unwrapped.dt))}
+        self.action_space = action_space
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / simulator.dt))}
         self.task = TASK
         self.task_description = TASK
         self.perturber = (
@@ -81,9 +89,15 @@ class PacerHopperEnv(gym.Env):
         """RGB frame from MuJoCo; a blank frame where offscreen rendering fails (needs MUJOCO_GL=egl)."""
         if self.render_mode is not None and not self._render_failed:
             try:
-                return self._env.render()
+                frame = self._env.render()
             except Exception:  # noqa: BLE001 - no GL context on a headless box: keep evaluating, without video
                 self._render_failed = True
+            else:
+                if not isinstance(frame, np.ndarray):
+                    raise TypeError(
+                        f"render_mode={self.render_mode!r} renders {type(frame).__name__}, not a frame"
+                    )
+                return frame
         return np.zeros((self._render_size, self._render_size, 3), dtype=np.uint8)
 
     def close(self) -> None:
@@ -93,4 +107,6 @@ class PacerHopperEnv(gym.Env):
 def register() -> None:
     """Register `GYM_ID` with gymnasium (idempotent)."""
     if GYM_ID not in gym.registry:
-        gym.register(id=GYM_ID, entry_point=PacerHopperEnv)
+        # cast: gymnasium types `entry_point` as a `**kwargs`-only callable, which no env class with named
+        # parameters matches (an env class is the documented entry point)
+        gym.register(id=GYM_ID, entry_point=cast(EnvCreator, PacerHopperEnv))

@@ -64,7 +64,8 @@ class WipeEnv(gym.Env):
     ) -> None:
         if fps <= 0 or substeps <= 0 or episode_length <= 0:
             raise ValueError("fps, substeps and episode_length must be positive integers")
-        self.circle = WipeCircle(tuple(center), radius, start_angle, arc_fraction)
+        cx, cy = center  # also a list or array of two numbers
+        self.circle = WipeCircle((cx, cy), radius, start_angle, arc_fraction)
         self.fps, self.substeps, self.episode_length = fps, substeps, episode_length
         self.dt = 1.0 / fps
         self.start_noise, self.max_speed, self.wipe_height = start_noise, max_speed, wipe_height
@@ -142,7 +143,7 @@ class WipeEnv(gym.Env):
         self._path = [self.ee_xy()]
         return self._obs(), {"is_success": False}
 
-    def step(self, action):
+    def step(self, action: np.ndarray):
         v = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -self.max_speed, self.max_speed)
         # The commanded velocity integrates into a set point; the twist adds a proportional pull toward it
         # so that servo lag does not accumulate into a velocity error (closed-loop differential IK).
