@@ -976,7 +976,16 @@ bin per demo:
   3.1-5.5 s, the 1M-frame default in 40.6 s); on the AMD EPYC (AVX2) of 2026-12-17 the same code and
   cases ran 1.5-2.4x slower, the 36k-frame targets were missed (6.5-11.6 s against 4 s; the learned
   phase is most of it: 3.9 of 4.5 s when that curation was profiled in one process) and the 1M-frame
-  default came within 4-5 s of its 60 s limit. Compare rows only within one page.
+  default came within 4-5 s of its 60 s limit. On 2026-12-22 (an AMD EPYC with AVX-512, the same code)
+  the VM's speed changed within one run by more than that: the start-up case alone
+  (`--case startup:0:0:0`, 01:46 UTC, after an idle spell) gave the default's 36k-frame fresh process in
+  4.29 s without a bytecode cache and 2.66 s with one (the paper preset 3.77 / 2.06 s, `--help` 0.34 /
+  0.08 s); the full grid started 15 min later ran its `paper` cases at 0.5-1.3x this page's times, then
+  its `default` cases at 1.0-1.8x them (1.6-1.8x at 1M frames, end to end 91-94 s), and its own start-up
+  case gave 14.13 / 8.09 s. The scorer of the learned phase alone (36k frames, one thread) took 1.3 s
+  at 01:46 and 2.1-4.4 s after the grid, idle cores or not, with no CPU steal counted. That run's page
+  was not kept (it measured the hour more than the code; its raw results are described here only).
+  Compare rows only within one page.
 
 ## Where the memory goes
 
