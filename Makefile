@@ -1,6 +1,6 @@
 # Two entry points (see README): `make demo` runs the main job, `make test-all` runs the whole test suite
 # (what CI runs); `make test` is the fast tier (no `slow` tests), `make lint` ruff + mypy, `make docs` the
-# generated parts of docs/.
+# generated parts of docs/, `make lock` the pinned versions of constraints.txt.
 # Both create the virtual environment (Python 3.12, editable installs) on first use.
 VENV    := .venv
 PY      := $(VENV)/bin/python
@@ -10,16 +10,16 @@ export HF_HUB_OFFLINE := 1
 export HF_DATASETS_OFFLINE := 1
 export WANDB_MODE := offline
 
-.PHONY: install demo test test-all lint docs
+.PHONY: install demo test test-all lint docs lock
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
+$(STAMP): pyproject.toml constraints.txt $(addsuffix /pyproject.toml,$(PLUGINS))
 	@PYTHON312=$$(command -v python3.12 || ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.12*/bin/python 2>/dev/null | tail -n 1); \
 	  test -x "$$PYTHON312" || { echo "error: Python 3.12 not found (install it, or pyenv install 3.12.1)"; exit 1; }; \
 	  test -x $(PY) || "$$PYTHON312" -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade uv
-	$(VENV)/bin/uv pip install --python $(PY) -e ".[recipes,dev,ray]" $(addprefix -e ,$(PLUGINS))
+	$(VENV)/bin/uv pip install --python $(PY) -c constraints.txt -e ".[recipes,dev,ray]" $(addprefix -e ,$(PLUGINS))
 	@# uv (unlike pip) installs no bytecode, and PYTHONDONTWRITEBYTECODE=1 environments never write any, so
 	@# every process would recompile torch and LeRobot: `import lerobot.scripts.lerobot_train` 17.6 s -> 8 s.
 	@# Only the installed libraries; the project's own (editable) sources are compiled as usual.
@@ -43,3 +43,10 @@ lint: $(STAMP)
 
 docs: $(STAMP)
 	$(PY) -m pacer_curate.docs
+
+# Refresh constraints.txt from the newest versions that pyproject.toml's ranges allow (then run CI).
+lock: $(STAMP)
+	rm -rf .venv-lock && $(PY) -m venv .venv-lock && .venv-lock/bin/python -m pip install -q uv
+	.venv-lock/bin/uv pip install --python .venv-lock/bin/python -e ".[recipes,dev,ray]" $(addprefix -e ,$(PLUGINS))
+	{ sed -n '/^#/p' constraints.txt; .venv-lock/bin/uv pip freeze --python .venv-lock/bin/python --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt && rm -rf .venv-lock
