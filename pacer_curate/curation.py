@@ -24,6 +24,8 @@ from pacer_curate.schema import (
     ACTION,
     CORRUPTED,
     CURATION_PATH,
+    HIGH_TRUST,
+    LABEL_MOVED,
     LOW_TRUST,
     PACER_COLUMNS,
     PHASE,
@@ -107,6 +109,14 @@ class CurationReport:
         overview.add_row("mean trust w", f"{s['mean_weight']:.3f}")
         overview.add_row(f"down-weighted (w < {s['low_weight_threshold']})", f"{s['frac_low_weight']:.1%}")
         overview.add_row("frames without LOO support", str(s["frames_without_support"]))
+        if "label_change" in s:  # records written before 2026-12-22 do not have it
+            trusted = s["label_change_trusted"]
+            on_trusted = "-" if trusted is None else f"{trusted:.1%}"
+            overview.add_row(
+                "labels moved (of mean |a|)",
+                f"{s['label_change']:.1%} on average, {on_trusted} where w >= {s['high_weight_threshold']}; "
+                f"{s['frac_labels_moved']:.0%} of frames by > {s['label_moved_threshold']:.0%}",
+            )
         quality = record.get("phase_quality")
         if quality:
             taus = [t for t in quality["kendall_tau"].values() if t is not None]
@@ -222,7 +232,7 @@ def curate_dataset(
 
     from pacer_curate import dataset_io as io
     from pacer_curate.hub import LICENSE_FILES, curated_card
-    from pacer_curate.metrics import detection_metrics
+    from pacer_curate.metrics import detection_metrics, label_change
     from pacer_curate.pipeline import curate
     from pacer_curate.validate import validate_source
     from pacer_curate.videos import apply_plan, plan_videos
@@ -322,6 +332,10 @@ def curate_dataset(
             "frac_low_weight": float((res.weight < LOW_TRUST).mean()),
             "low_weight_threshold": LOW_TRUST,
             "frames_without_support": int((res.support == 0).sum()),
+            # how far pacer.action is from the recorded action (not in the paper)
+            **label_change(action, res.target, res.weight, HIGH_TRUST, LABEL_MOVED),
+            "high_weight_threshold": HIGH_TRUST,
+            "label_moved_threshold": LABEL_MOVED,
         },
         "warnings": [*input_warnings, *res.warnings],
         "phase_quality": merge_phase_quality(res.phase_quality),

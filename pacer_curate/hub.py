@@ -86,8 +86,22 @@ def curation_section(record: dict[str, Any]) -> str:
         "`meta/pacer/curation.json`.\n\n"
         f"- episodes / frames: {s['episodes']} / {s['frames']}\n"
         f"- mean trust weight: {s['mean_weight']:.3f}; frames with w < {s['low_weight_threshold']}: "
-        f"{s['frac_low_weight']:.1%}\n\n"
+        f"{s['frac_low_weight']:.1%}\n"
+        f"{_labels_line(s)}\n"
         f"<details><summary>hyperparameters</summary>\n\n```json\n{hyper}\n```\n</details>\n"
+    )
+
+
+def _labels_line(s: dict[str, Any]) -> str:
+    """How far `pacer.action` moved from `action` (a card line; empty for records without it)."""
+    if "label_change" not in s:
+        return ""
+    trusted = s["label_change_trusted"]
+    on_trusted = "" if trusted is None else f", {trusted:.1%} where w >= {s['high_weight_threshold']}"
+    return (
+        f"- `pacer.action` vs `action`: {s['label_change']:.1%} of the mean action norm on average"
+        f"{on_trusted}; {s['frac_labels_moved']:.0%} of frames moved by more than "
+        f"{s['label_moved_threshold']:.0%}\n"
     )
 
 

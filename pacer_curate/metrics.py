@@ -1,4 +1,5 @@
-"""How well low trust finds known corruptions (not in the paper; users ask for it)."""
+"""How well low trust finds known corruptions, and how far the repair moved the labels (not in the paper;
+users ask for both)."""
 
 from __future__ import annotations
 
@@ -54,4 +55,32 @@ def detection_metrics(weight: np.ndarray, corrupted: np.ndarray, threshold: floa
         "threshold": float(threshold),
         "flagged_fraction": float(flagged.mean()) if weight.size else float("nan"),
         "corrupted_fraction": float(truth.mean()) if truth.size else float("nan"),
+    }
+
+
+def label_change(
+    action: np.ndarray, target: np.ndarray, weight: np.ndarray, trusted: float, moved: float
+) -> dict[str, float | None]:
+    """How far the repaired labels y* (``target``) are from the recorded actions a, relative to the mean
+    ||a||: the mean ||y* - a|| over all frames (``label_change``) and over the frames with w >= ``trusted``
+    (``label_change_trusted``, None without such frames: what the repair costs labels it has no evidence
+    against), and the fraction of frames with ||y* - a|| > ``moved`` x mean ||a|| (``frac_labels_moved``).
+    All 0 when every action is zero. Rows go in blocks, so no (N, d) temporary is made.
+    """
+    from pacer_curate.repair import row_blocks
+
+    n = len(action)
+    change, speed = np.empty(n), np.empty(n)
+    for rows in row_blocks(*np.shape(action)):
+        a = np.asarray(action[rows], dtype=np.float64)
+        speed[rows] = np.linalg.norm(a, axis=1)
+        change[rows] = np.linalg.norm(np.asarray(target[rows], dtype=np.float64) - a, axis=1)
+    scale = float(speed.mean()) if n else 0.0
+    if scale == 0.0:
+        return {"label_change": 0.0, "label_change_trusted": 0.0, "frac_labels_moved": 0.0}
+    keep = np.asarray(weight).ravel() >= trusted
+    return {
+        "label_change": float(change.mean()) / scale,
+        "label_change_trusted": float(change[keep].mean()) / scale if keep.any() else None,
+        "frac_labels_moved": float(np.mean(change > moved * scale)),
     }

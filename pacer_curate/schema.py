@@ -33,6 +33,10 @@ STATE, ACTION = "observation.state", "action"
 
 LOW_TRUST = 0.5
 """Frames with w below this count as down-weighted (summaries, warnings, viewers, detection metrics)."""
+HIGH_TRUST = 0.9
+"""Frames with w at or above this count as trusted: the run record says how far their labels moved."""
+LABEL_MOVED = 0.01
+"""A label counts as moved when ||y* - a|| exceeds this fraction of the mean ||a|| (the run record)."""
 
 META_DIR = "meta/pacer"
 CURATION_PATH = f"{META_DIR}/curation.json"

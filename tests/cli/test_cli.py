@@ -106,6 +106,21 @@ def test_ribbon_and_run_record_are_written(base_in, base_out):
     assert 0.0 <= record["detection"]["auroc"] <= 1.0  # the input has ground_truth.corrupted
 
 
+def test_run_record_says_how_far_the_written_labels_are_from_the_recorded_actions(base_out):
+    table = data_table(base_out)
+    action = np.asarray(table.column("action").to_pylist(), dtype=np.float64)
+    target = np.asarray(table.column("pacer.action").to_pylist(), dtype=np.float64)
+    weight = np.asarray(table.column("pacer.weight").to_pylist(), dtype=np.float64).ravel()
+    summary = curation_record(base_out)["summary"]
+    change = np.linalg.norm(target - action, axis=1) / np.linalg.norm(action, axis=1).mean()
+    assert change.max() > 0.0, "the planted corruptions should be repaired"
+    trusted = weight >= summary["high_weight_threshold"]
+    assert summary["label_change"] == pytest.approx(change.mean(), rel=1e-4)  # the columns are float32
+    assert summary["label_change_trusted"] == pytest.approx(change[trusted].mean(), rel=1e-3, abs=1e-6)
+    moved = change > summary["label_moved_threshold"]
+    assert summary["frac_labels_moved"] == pytest.approx(moved.mean(), abs=2 / len(change))
+
+
 def test_same_seed_gives_identical_parquet_contents(base_in, base_out, tmp_path):
     again = tmp_path / "again"
     assert run_cli([base_in, again, *FAST]) == 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from pacer_curate.metrics import auroc, detection_metrics
+from pacer_curate.metrics import auroc, detection_metrics, label_change
 
 
 @pytest.mark.parametrize("levels", [2, 3, 10, 1000, None])
@@ -61,3 +61,27 @@ def test_detection_metrics_auroc_is_sklearns_and_nan_for_one_class(rng):
     d = detection_metrics(weight, corrupted)
     assert d["auroc"] == pytest.approx(roc_auc_score(corrupted, 1.0 - weight), abs=1e-12, rel=0)
     assert np.isnan(detection_metrics(weight, np.zeros(500, bool))["auroc"])
+
+
+def test_label_change_is_relative_to_the_mean_speed_and_splits_off_the_trusted_frames():
+    action = np.tile([2.0, 0.0], (10, 1))  # mean ||a|| = 2
+    target = action.copy()
+    target[3] += [0.0, 1.0]  # moved by 1 = 50% of the mean speed, a distrusted frame
+    target[7] += [0.01, 0.0]  # moved by 0.5% of it, a trusted one
+    weight = np.ones(10)
+    weight[3] = 0.2
+    out = label_change(action, target, weight, trusted=0.9, moved=0.01)
+    assert out["label_change"] == pytest.approx((1.0 + 0.01) / 10 / 2.0)
+    assert out["label_change_trusted"] == pytest.approx(0.01 / 9 / 2.0)
+    assert out["frac_labels_moved"] == pytest.approx(0.1)  # frame 7 stays under 1% of the speed
+
+
+def test_label_change_without_trusted_frames_or_motion():
+    action = np.ones((4, 3))
+    assert label_change(action, action + 1.0, np.zeros(4), 0.9, 0.01)["label_change_trusted"] is None
+    zero = np.zeros((4, 3))
+    assert label_change(zero, zero, np.ones(4), 0.9, 0.01) == {
+        "label_change": 0.0,
+        "label_change_trusted": 0.0,
+        "frac_labels_moved": 0.0,
+    }

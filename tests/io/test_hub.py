@@ -110,6 +110,7 @@ def test_the_input_card_and_license_reach_out_with_a_curation_section(hub, tmp_p
     card = (out / "README.md").read_text()
     assert card.startswith(IN_CARD.rstrip()) and "## Curation (pacer-curate)" in card
     assert '"bins": 12' in card  # the hyperparameters of this run
+    assert "- `pacer.action` vs `action`: " in card and "of frames moved by more than 1%" in card
     assert (out / "LICENSE").read_text() == "CC BY 4.0\n"
 
 
