@@ -137,19 +137,27 @@ class CurationReport:
         overview.add_row("time per stage (s)", timings)
         worst = sorted(record["episodes"], key=lambda e: (-e["frac_low_weight"], e["mean_weight"]))[:5]
         table = Table(title="most down-weighted episodes", title_justify="left")
-        for col in ("episode", "task", "frames", "mean w", f"w < {LOW_TRUST}"):
+        for col in ("episode", "task", "frames", "mean w", f"w < {LOW_TRUST}", "labels moved"):
             table.add_column(col, justify="right")
         for e in worst:
             row = (e["episode_index"], e.get("task_index", "-"), e["frames"])
-            table.add_row(*map(str, row), f"{e['mean_weight']:.3f}", f"{e['frac_low_weight']:.1%}")
+            moved = f"{e['label_change']:.1%}" if "label_change" in e else "-"
+            table.add_row(*map(str, row), f"{e['mean_weight']:.3f}", f"{e['frac_low_weight']:.1%}", moved)
         return [overview, table]
 
 
-def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray | None) -> list[dict]:
-    """Per episode: frames, mean trust w and the fraction of frames with w < LOW_TRUST."""
+def episode_summaries(
+    weight: np.ndarray,
+    episode: np.ndarray,
+    task: np.ndarray | None,
+    label_change: np.ndarray | None = None,
+) -> list[dict]:
+    """Per episode: frames, mean trust w, the fraction of frames with w < LOW_TRUST and, given the frames'
+    ||y* - a|| relative to the dataset's mean ||a|| (``label_change``), its mean over the episode."""
     episodes, inverse, frames = np.unique(episode, return_inverse=True, return_counts=True)
     mean_w = np.bincount(inverse, weights=weight) / frames
     low = np.bincount(inverse, weights=(weight < LOW_TRUST).astype(np.float64)) / frames
+    moved = None if label_change is None else np.bincount(inverse, weights=label_change) / frames
     first = np.unique(inverse, return_index=True)[1]
     rows = []
     for k, e in enumerate(episodes):
@@ -159,6 +167,8 @@ def episode_summaries(weight: np.ndarray, episode: np.ndarray, task: np.ndarray 
             "mean_weight": float(mean_w[k]),
             "frac_low_weight": float(low[k]),
         }
+        if moved is not None:
+            row["label_change"] = float(moved[k])
         if task is not None:
             row["task_index"] = int(task[first[k]])
         rows.append(row)
@@ -232,7 +242,7 @@ def curate_dataset(
 
     from pacer_curate import dataset_io as io
     from pacer_curate.hub import LICENSE_FILES, curated_card
-    from pacer_curate.metrics import detection_metrics, label_change
+    from pacer_curate.metrics import detection_metrics, label_change, label_distance
     from pacer_curate.pipeline import curate
     from pacer_curate.validate import validate_source
     from pacer_curate.videos import apply_plan, plan_videos
@@ -305,7 +315,8 @@ def curate_dataset(
         columns[RAW] = io.NewFeature(action, dict(action_ft))
         columns[action_key] = io.NewFeature(res.target, dict(action_ft))
 
-    summaries = episode_summaries(res.weight, episode, task)
+    change, scale = label_distance(action, res.target)
+    summaries = episode_summaries(res.weight, episode, task, change / scale if scale > 0 else None)
     record: dict[str, Any] = {
         "tool": {"name": "pacer-curate", "version": __version__},
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -333,7 +344,7 @@ def curate_dataset(
             "low_weight_threshold": LOW_TRUST,
             "frames_without_support": int((res.support == 0).sum()),
             # how far pacer.action is from the recorded action (not in the paper)
-            **label_change(action, res.target, res.weight, HIGH_TRUST, LABEL_MOVED),
+            **label_change(change, scale, res.weight, HIGH_TRUST, LABEL_MOVED),
             "high_weight_threshold": HIGH_TRUST,
             "label_moved_threshold": LABEL_MOVED,
         },

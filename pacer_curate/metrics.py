@@ -58,15 +58,9 @@ def detection_metrics(weight: np.ndarray, corrupted: np.ndarray, threshold: floa
     }
 
 
-def label_change(
-    action: np.ndarray, target: np.ndarray, weight: np.ndarray, trusted: float, moved: float
-) -> dict[str, float | None]:
-    """How far the repaired labels y* (``target``) are from the recorded actions a, relative to the mean
-    ||a||: the mean ||y* - a|| over all frames (``label_change``) and over the frames with w >= ``trusted``
-    (``label_change_trusted``, None without such frames: what the repair costs labels it has no evidence
-    against), and the fraction of frames with ||y* - a|| > ``moved`` x mean ||a|| (``frac_labels_moved``).
-    All 0 when every action is zero. Rows go in blocks, so no (N, d) temporary is made.
-    """
+def label_distance(action: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
+    """(||y* - a|| per frame, mean ||a||) of repaired labels y* (``target``) and recorded actions a, in
+    blocks of rows, so no (N, d) temporary is made."""
     from pacer_curate.repair import row_blocks
 
     n = len(action)
@@ -75,7 +69,18 @@ def label_change(
         a = np.asarray(action[rows], dtype=np.float64)
         speed[rows] = np.linalg.norm(a, axis=1)
         change[rows] = np.linalg.norm(np.asarray(target[rows], dtype=np.float64) - a, axis=1)
-    scale = float(speed.mean()) if n else 0.0
+    return change, float(speed.mean()) if n else 0.0
+
+
+def label_change(
+    change: np.ndarray, scale: float, weight: np.ndarray, trusted: float, moved: float
+) -> dict[str, float | None]:
+    """How far the repaired labels are from the recorded actions (:func:`label_distance`'s ``change`` and
+    ``scale``), relative to the mean ||a||: the mean ||y* - a|| over all frames (``label_change``) and over
+    the frames with w >= ``trusted`` (``label_change_trusted``, None without such frames: what the repair
+    costs labels it has no evidence against), and the fraction of frames with ||y* - a|| > ``moved`` x
+    mean ||a|| (``frac_labels_moved``). All 0 when every action is zero.
+    """
     if scale == 0.0:
         return {"label_change": 0.0, "label_change_trusted": 0.0, "frac_labels_moved": 0.0}
     keep = np.asarray(weight).ravel() >= trusted

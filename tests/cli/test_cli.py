@@ -119,6 +119,10 @@ def test_run_record_says_how_far_the_written_labels_are_from_the_recorded_action
     assert summary["label_change_trusted"] == pytest.approx(change[trusted].mean(), rel=1e-3, abs=1e-6)
     moved = change > summary["label_moved_threshold"]
     assert summary["frac_labels_moved"] == pytest.approx(moved.mean(), abs=2 / len(change))
+    episode = np.asarray(table.column("episode_index").to_pylist())
+    for e in curation_record(base_out)["episodes"]:
+        mine = change[episode == e["episode_index"]].mean()
+        assert e["label_change"] == pytest.approx(mine, rel=1e-3, abs=1e-6), e["episode_index"]
 
 
 def test_same_seed_gives_identical_parquet_contents(base_in, base_out, tmp_path):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from pacer_curate.metrics import auroc, detection_metrics, label_change
+from pacer_curate.metrics import auroc, detection_metrics, label_change, label_distance
 
 
 @pytest.mark.parametrize("levels", [2, 3, 10, 1000, None])
@@ -70,7 +70,9 @@ def test_label_change_is_relative_to_the_mean_speed_and_splits_off_the_trusted_f
     target[7] += [0.01, 0.0]  # moved by 0.5% of it, a trusted one
     weight = np.ones(10)
     weight[3] = 0.2
-    out = label_change(action, target, weight, trusted=0.9, moved=0.01)
+    change, scale = label_distance(action, target)
+    assert scale == 2.0 and change[3] == 1.0
+    out = label_change(change, scale, weight, trusted=0.9, moved=0.01)
     assert out["label_change"] == pytest.approx((1.0 + 0.01) / 10 / 2.0)
     assert out["label_change_trusted"] == pytest.approx(0.01 / 9 / 2.0)
     assert out["frac_labels_moved"] == pytest.approx(0.1)  # frame 7 stays under 1% of the speed
@@ -78,9 +80,10 @@ def test_label_change_is_relative_to_the_mean_speed_and_splits_off_the_trusted_f
 
 def test_label_change_without_trusted_frames_or_motion():
     action = np.ones((4, 3))
-    assert label_change(action, action + 1.0, np.zeros(4), 0.9, 0.01)["label_change_trusted"] is None
+    change, scale = label_distance(action, action + 1.0)
+    assert label_change(change, scale, np.zeros(4), 0.9, 0.01)["label_change_trusted"] is None
     zero = np.zeros((4, 3))
-    assert label_change(zero, zero, np.ones(4), 0.9, 0.01) == {
+    assert label_change(*label_distance(zero, zero), np.ones(4), 0.9, 0.01) == {
         "label_change": 0.0,
         "label_change_trusted": 0.0,
         "frac_labels_moved": 0.0,
