@@ -700,10 +700,17 @@ def _read_v21(root: Path) -> SourceDataset:
     warnings += repeated
     chunks_size = int(info["chunks_size"])
     data_paths = _v21_data_files(root, info, legacy, warnings)
-    tables, input_files, start, wrong_length = [], [], 0, []
+    streamed_names = {k for k, ft in info["features"].items() if ft["dtype"] in STREAMED_DTYPES}  # checked
+    tables, schemas, input_files, start, wrong_length = [], [], [], 0, []
+    nbytes = 0  # of every column, streamed ones included: OUT's files are cut by size (_partition_by_episode)
     for ep in legacy:
         idx, path = ep["episode_index"], data_paths[ep["episode_index"]]
-        table = _read_parquet(path)
+        table = _read_parquet(path)  # one episode at a time, so only one episode's images are held
+        schemas.append((path.relative_to(root).as_posix(), table.schema))
+        nbytes += table.nbytes
+        if streamed_names & set(table.column_names):
+            table = table.drop_columns(sorted(streamed_names & set(table.column_names)))
+            table = table.append_column(SOURCE_ROW, pa.array(np.arange(start, start + table.num_rows)))
         rel = path.relative_to(root).as_posix()
         if "episode_index" not in table.column_names:
             raise DatasetError(
@@ -728,7 +735,9 @@ def _read_v21(root: Path) -> SourceDataset:
         tables.append((rel, table))
         input_files.append(DataFile(rel, start, start + table.num_rows))
         start += table.num_rows
-    _check_same_schema(root, [(rel, t.schema) for rel, t in tables])
+    _check_same_schema(root, schemas)
+    column_order = schemas[0][1].names if schemas else []
+    streamed = [n for n in column_order if n in streamed_names]
     if wrong_length:
         warnings.append(
             f"{root / 'meta' / 'episodes.jsonl'}: the length of episode(s) {wrong_length[:8]} disagrees with "
@@ -747,7 +756,7 @@ def _read_v21(root: Path) -> SourceDataset:
                 ep_stats[idx] = _stats_to_numpy(entry.get("stats"), f"{stats_path} line {lineno}")
 
     new_info = _v30_info(info)
-    files = _partition_by_episode(table, int(new_info["data_files_size_in_mb"]), chunks_size)
+    files = _partition_by_episode(table, int(new_info["data_files_size_in_mb"]), chunks_size, nbytes)
     file_of_row = np.zeros(table.num_rows, dtype=np.int64)
     for i, f in enumerate(files):
         file_of_row[f.start : f.stop] = i
@@ -823,6 +832,8 @@ def _read_v21(root: Path) -> SourceDataset:
         videos,
         input_files=input_files,
         warnings=warnings,
+        streamed=streamed,
+        column_order=list(column_order),
     )
 
 
@@ -846,12 +857,15 @@ def _v30_info(info: dict) -> dict:
 
 
 # hand-written: LeRobot's convert_data sizes and writes files from v2.1 episode files, not an in-memory table
-def _partition_by_episode(table: pa.Table, size_mb: int, chunks_size: int) -> list[DataFile]:
-    """Split rows into data files of about ``size_mb`` each, never splitting an episode."""
+def _partition_by_episode(
+    table: pa.Table, size_mb: int, chunks_size: int, nbytes: int | None = None
+) -> list[DataFile]:
+    """Split rows into data files of about ``size_mb`` each, never splitting an episode; ``nbytes``: the
+    rows' size in memory with every column (default ``table.nbytes``, for a table that holds them all)."""
     n = table.num_rows
     episode = table.column("episode_index").to_numpy()
     starts = np.concatenate(([0], np.flatnonzero(np.diff(episode)) + 1)) if n else np.array([0])
-    bytes_per_row = table.nbytes / max(n, 1)
+    bytes_per_row = (table.nbytes if nbytes is None else nbytes) / max(n, 1)
     rows_per_file = max(1, int(size_mb * 1024**2 / max(bytes_per_row, 1)))
     files, chunk, file, begin = [], 0, 0, 0
     for s in list(starts[1:]) + [n]:

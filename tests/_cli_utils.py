@@ -108,12 +108,20 @@ def make_dataset(
 
 
 def write_v21_dataset(
-    root: Path, *, n_episodes: int = 4, dim: int = 2, video: bool = False, seed: int = 0
+    root: Path,
+    *,
+    n_episodes: int = 4,
+    dim: int = 2,
+    video: bool = False,
+    image: bool = False,
+    image_bytes: int = 192,
+    seed: int = 0,
 ) -> Path:
     """A LeRobot v2.1 dataset written by hand in the v2.1 layout (per-episode parquet, meta/*.jsonl).
 
     With ``video`` the feature is declared and each episode gets a small dummy ``.mp4`` file (its bytes are
-    only carried, never decoded).
+    only carried, never decoded). With ``image`` the data files hold an ``image`` feature as LeRobot stores
+    one ({bytes, path} per frame; ``image_bytes`` random bytes, never decoded) and no statistics for it.
     """
     from lerobot.datasets.compute_stats import compute_episode_stats
 
@@ -126,6 +134,8 @@ def write_v21_dataset(
         "index": {"dtype": "int64", "shape": [1], "names": None},
         "task_index": {"dtype": "int64", "shape": [1], "names": None},
     }
+    if image:
+        features[IMAGE_KEY] = {"dtype": "image", "shape": [8, 8, 3], "names": ["height", "width", "channels"]}
     if video:
         features[VIDEO_KEY] = {
             "dtype": "video",
@@ -135,6 +145,7 @@ def write_v21_dataset(
         }
     (root / "meta").mkdir(parents=True)
     episodes, stats, index = [], [], 0
+    rng = np.random.default_rng(seed)
     for ep_idx, (_, ep) in enumerate(demos_by_task(n_episodes, dim, 1, seed)):
         n = len(ep["state"])
         cols = {
@@ -154,6 +165,13 @@ def write_v21_dataset(
                 for k, v in cols.items()
             }
         )
+        if image:
+            frames = [
+                {"bytes": bytes(rng.integers(0, 256, image_bytes, dtype=np.uint8)), "path": None}
+                for _ in range(n)
+            ]
+            image_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+            table = table.add_column(2, IMAGE_KEY, pa.array(frames, type=image_type))
         path = root / f"data/chunk-000/episode_{ep_idx:06d}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(table, path)
@@ -161,7 +179,7 @@ def write_v21_dataset(
             mp4 = root / f"videos/chunk-000/{VIDEO_KEY}/episode_{ep_idx:06d}.mp4"
             mp4.parent.mkdir(parents=True, exist_ok=True)
             mp4.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes([ep_idx]) * 64)
-        numeric = {k: v for k, v in cols.items()}
+        numeric = dict(cols)
         ep_stats = compute_episode_stats(
             numeric, {k: {**features[k], "shape": tuple(features[k]["shape"])} for k in numeric}
         )

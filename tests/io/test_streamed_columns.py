@@ -1,15 +1,18 @@
 """Image columns (LeRobot's in-parquet ``image`` features) are not read into memory with the rest: the
 curation holds only the columns it reads, and the writer copies the images from IN file by file. OUT is
-the same bytes as when every column is read at once, through the repairs that reorder rows."""
+the same bytes as when every column is read at once, through the repairs that reorder rows, and from a
+LeRobot v2.1 input too."""
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from _cli_utils import IMAGE_KEY, make_dataset, run_cli
+from _cli_utils import IMAGE_KEY, make_dataset, run_cli, write_v21_dataset
 
 from pacer_curate import dataset_io as io
 
@@ -86,3 +89,33 @@ def test_images_follow_their_rows_through_repairs(image_in, tmp_path, monkeypatc
     out = pq.read_table(sorted((tmp_path / "streamed" / "data").rglob("*.parquet")))
     original = pq.read_table(sorted((image_in / "data").rglob("*.parquet")))
     assert out.column(IMAGE_KEY).equals(original.column(IMAGE_KEY))  # the sorted rows are IN's original order
+
+
+@pytest.fixture(scope="module")
+def image_in_v21(tmp_path_factory) -> Path:
+    # ~0.5 MB of images per episode: OUT's 1 MB data files then hold two episodes each (all four without
+    # the images' bytes)
+    root = tmp_path_factory.mktemp("images_v21") / "in"
+    return write_v21_dataset(root, n_episodes=4, image=True, image_bytes=12_000)
+
+
+def test_v21_image_columns_are_not_held_in_memory(image_in_v21):
+    src = io.read_dataset(image_in_v21)
+    assert src.version == io.V21 and src.streamed == [IMAGE_KEY]
+    assert IMAGE_KEY not in src.table.column_names and IMAGE_KEY in src.data_columns
+
+
+def test_v21_out_is_the_same_bytes_as_with_every_column_read_at_once(image_in_v21, tmp_path, monkeypatch):
+    """The same rows, images and OUT files: OUT's data files are cut by the size of every column."""
+    info = json.loads((image_in_v21 / "meta" / "info.json").read_text())
+    assert "data_files_size_in_mb" not in info  # v2.1 has none: OUT's files get 1 MB here
+    src = tmp_path / "in"
+    shutil.copytree(image_in_v21, src)
+    (src / "meta" / "info.json").write_text(json.dumps({**info, "data_files_size_in_mb": 1}))
+    streamed, eager = _curate_both_ways(src, tmp_path, monkeypatch)
+    assert streamed.keys() == eager.keys() and [k for k in streamed if streamed[k] != eager[k]] == []
+    assert len([k for k in streamed if k.startswith("data/")]) == 2
+    out = pq.read_table(sorted((tmp_path / "streamed" / "data").rglob("*.parquet")))
+    original = pq.read_table(sorted((image_in_v21 / "data").rglob("*.parquet")))
+    assert io.SOURCE_ROW not in out.column_names
+    assert out.column(IMAGE_KEY).equals(original.column(IMAGE_KEY))
