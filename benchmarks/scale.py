@@ -781,7 +781,8 @@ def images_table(results: list[tuple[Case, dict]]) -> list[str]:
         "LeRobot stores an `image` feature as encoded frames inside the data files. `pacer-curate` does not "
         "read such columns with the others (`dataset_io.STREAMED_DTYPES`): the curation holds the columns "
         "it reads, and the writer copies the images from IN one data file at a time "
-        "(`tests/io/test_streamed_columns.py` checks that OUT is the same bytes either way). The case "
+        "(`tests/io/test_streamed_columns.py` checks that OUT is the same bytes either way); a v2.1 "
+        "input's too, since 2026-12-22 (its episode files are read one at a time; not timed here). The case "
         "below (`benchmarks.scale`, kind `images`) has random image bytes (`image kB` per frame) in data "
         f"files of about {IMAGE_FILE_MB} MB; `read at once` is the same run with the column read with the "
         "rest, as before. `total` is the `curate_dataset` call.",

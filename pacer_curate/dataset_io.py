@@ -705,13 +705,13 @@ def _read_v21(root: Path) -> SourceDataset:
     nbytes = 0  # of every column, streamed ones included: OUT's files are cut by size (_partition_by_episode)
     for ep in legacy:
         idx, path = ep["episode_index"], data_paths[ep["episode_index"]]
+        rel = path.relative_to(root).as_posix()
         table = _read_parquet(path)  # one episode at a time, so only one episode's images are held
-        schemas.append((path.relative_to(root).as_posix(), table.schema))
+        schemas.append((rel, table.schema))
         nbytes += table.nbytes
         if streamed_names & set(table.column_names):
             table = table.drop_columns(sorted(streamed_names & set(table.column_names)))
             table = table.append_column(SOURCE_ROW, pa.array(np.arange(start, start + table.num_rows)))
-        rel = path.relative_to(root).as_posix()
         if "episode_index" not in table.column_names:
             raise DatasetError(
                 f"{path}: has no 'episode_index' column; LeRobot datasets need timestamp, frame_index, "
