@@ -99,6 +99,8 @@ class CurationReport:
         """The end-of-run summary as rich tables (overview, then the most down-weighted episodes)."""
         from rich.table import Table
 
+        from pacer_curate.metrics import describe_label_change
+
         record, s = self.record, self.summary
         overview = Table(title="pacer-curate", show_header=False, title_justify="left")
         overview.add_row(
@@ -109,14 +111,9 @@ class CurationReport:
         overview.add_row("mean trust w", f"{s['mean_weight']:.3f}")
         overview.add_row(f"down-weighted (w < {s['low_weight_threshold']})", f"{s['frac_low_weight']:.1%}")
         overview.add_row("frames without LOO support", str(s["frames_without_support"]))
-        if "label_change" in s:  # records written before 2026-12-22 do not have it
-            trusted = s["label_change_trusted"]
-            on_trusted = "-" if trusted is None else f"{trusted:.1%}"
-            overview.add_row(
-                "labels moved (of mean |a|)",
-                f"{s['label_change']:.1%} on average, {on_trusted} where w >= {s['high_weight_threshold']}; "
-                f"{s['frac_labels_moved']:.0%} of frames by > {s['label_moved_threshold']:.0%}",
-            )
+        moved = describe_label_change(s)
+        if moved is not None:  # records written before 2026-12-22 do not have it
+            overview.add_row("labels moved", moved)
         quality = record.get("phase_quality")
         if quality:
             taus = [t for t in quality["kendall_tau"].values() if t is not None]

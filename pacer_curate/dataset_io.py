@@ -709,8 +709,9 @@ def _read_v21(root: Path) -> SourceDataset:
         table = _read_parquet(path)  # one episode at a time, so only one episode's images are held
         schemas.append((rel, table.schema))
         nbytes += table.nbytes
-        if streamed_names & set(table.column_names):
-            table = table.drop_columns(sorted(streamed_names & set(table.column_names)))
+        held = sorted(streamed_names & set(table.column_names))
+        if held:
+            table = table.drop_columns(held)
             table = table.append_column(SOURCE_ROW, pa.array(np.arange(start, start + table.num_rows)))
         if "episode_index" not in table.column_names:
             raise DatasetError(

@@ -94,15 +94,10 @@ def curation_section(record: dict[str, Any]) -> str:
 
 def _labels_line(s: dict[str, Any]) -> str:
     """How far `pacer.action` moved from `action` (a card line; empty for records without it)."""
-    if "label_change" not in s:
-        return ""
-    trusted = s["label_change_trusted"]
-    on_trusted = "" if trusted is None else f", {trusted:.1%} where w >= {s['high_weight_threshold']}"
-    return (
-        f"- `pacer.action` vs `action`: {s['label_change']:.1%} of the mean action norm on average"
-        f"{on_trusted}; {s['frac_labels_moved']:.0%} of frames moved by more than "
-        f"{s['label_moved_threshold']:.0%}\n"
-    )
+    from pacer_curate.metrics import describe_label_change
+
+    text = describe_label_change(s)
+    return "" if text is None else f"- `pacer.action` vs `action`: {text}\n"
 
 
 def curated_card(in_root: Path, record: dict[str, Any]) -> bytes:

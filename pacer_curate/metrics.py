@@ -89,3 +89,17 @@ def label_change(
         "label_change_trusted": float(change[keep].mean()) / scale if keep.any() else None,
         "frac_labels_moved": float(np.mean(change > moved * scale)),
     }
+
+
+def describe_label_change(summary: dict) -> str | None:
+    """The run record's label-change figures (:func:`label_change`) as one line for people (the CLI's
+    summary table, OUT's dataset card); None for records written before they existed."""
+    if "label_change" not in summary:
+        return None
+    trusted = summary["label_change_trusted"]
+    on_trusted = "" if trusted is None else f", {trusted:.1%} where w >= {summary['high_weight_threshold']}"
+    return (
+        f"{summary['label_change']:.1%} of the mean action norm on average{on_trusted}; "
+        f"{summary['frac_labels_moved']:.0%} of frames moved by more than "
+        f"{summary['label_moved_threshold']:.0%}"
+    )
