@@ -111,8 +111,9 @@ def write_report(
     sanity = [c for c in cells if c.regime.corrupted_fraction == 0]
     held_out = [c for c in main if c.regime.name not in TUNE_CELLS]
     tuned = [c for c in main if c.regime.name in TUNE_CELLS]
-    if main:
-        heat_map(main + sanity, budgets, png, f"Regime benchmark, seeds {list(seeds)}")
+    shown = main + sanity  # a run of the sanity cell alone still gets its tables (no acceptance count)
+    if shown:
+        heat_map(shown, budgets, png, f"Regime benchmark, seeds {list(seeds)}")
     seeds_held_out = not set(seeds) & set(TUNE_SEEDS)
     lines = [
         "# Regime benchmark: does curation make the policy better than BC?",
@@ -161,11 +162,14 @@ def write_report(
             lines += summary_lines(held_out, budgets, "held-out cells") + [""]
         if tuned:
             lines += summary_lines(tuned, budgets, "tuning cells, new seeds") + [""]
+    elif sanity:
+        lines += ["Only the slip-free sanity cell ran: nothing to gain over BC, no acceptance count.", ""]
+    if shown:
         lines += [f"![ratio to BC]({png.name})", ""]
         for b in budgets:
-            lines += [f"## RMSE / BC, {b} steps", "", *ratio_table(main + sanity, b), ""]
+            lines += [f"## RMSE / BC, {b} steps", "", *ratio_table(shown, b), ""]
         for b in budgets:
-            lines += [f"## MaxDev / BC, {b} steps", "", *ratio_table(main + sanity, b, "max_dev"), ""]
+            lines += [f"## MaxDev / BC, {b} steps", "", *ratio_table(shown, b, "max_dev"), ""]
         lines += [
             "## Seed agreement",
             "",
@@ -173,9 +177,10 @@ def write_report(
             "weights, minibatches and rollout starts). Where even the clean-command oracle does not beat BC "
             "on every seed, the cell's ratio is within the seed-to-seed spread of the closed loop.",
             "",
-            *agreement_lines(main, budgets),
+            *agreement_lines(main or sanity, budgets),
             "",
         ]
+    if main:
         lines += [
             "## Labels and trust (mean over cells and seeds)",
             "AUROC of 1 - w against the planted slip frames; precision / recall of w < 0.5; `clean w<0.5`: "
@@ -187,8 +192,8 @@ def write_report(
             *quality_lines(main),
             "",
         ]
-        if sanity:
-            lines += ["Slip-free sanity cell (not in the acceptance count):", "", *quality_lines(sanity), ""]
+    if sanity:
+        lines += ["Slip-free sanity cell (not in the acceptance count):", "", *quality_lines(sanity), ""]
     lines += checks_lines(checks)
     if notes:
         lines += [notes, ""]

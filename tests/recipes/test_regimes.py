@@ -310,3 +310,29 @@ def test_a_cell_run_seed_by_seed_and_merged_equals_one_run_of_every_seed() -> No
     assert json.dumps(merged.quality) == json.dumps(whole.quality)  # NaN (BC's precision) included
     with pytest.raises(ValueError, match="same cell"):
         grid.CellResult.merge([whole, grid.run_cell(Regime(n_demos=5), rows, (0,), **kw)])
+
+
+def test_a_run_of_the_slip_free_cell_alone_still_writes_its_tables(tmp_path) -> None:
+    """``--cells 'no slips'`` (the do-no-harm check on many seeds) gets its ratio, agreement and label
+    tables, without acceptance lines (the cell is outside the acceptance count)."""
+    from recipes.regimes import grid
+    from recipes.regimes.write import write_report
+
+    rows = (grid.Row("BC", "bc"), grid.ROWS[3], grid.Row("Oracle (clean command)", "oracle"))
+    cell = grid.run_cell(
+        Regime("no slips", n_demos=3, corrupted_fraction=0.0),
+        rows,
+        (0, 1),
+        budgets=(5,),
+        n_rollouts=1,
+        horizon=20,
+    )
+    out = tmp_path / "sanity.md"
+    write_report(
+        [cell], {}, out, rows=rows, budgets=(5,), seeds=(0, 1), command="x", wall=1.0, grid_seconds=1.0
+    )
+    text = out.read_text()
+    for needle in ("## RMSE / BC, 5 steps", "| no slips |", "## Seed agreement", "Slip-free sanity cell"):
+        assert needle in text
+    assert "geometric mean" not in text and "target" not in text
+    assert out.with_suffix(".png").stat().st_size > 1000
