@@ -153,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
         configs = {
             "PACER (recovery)": CurationConfig.from_preset(NEW, phase=TIME_PHASE),
             "PACER (paper)": CurationConfig.from_preset("paper", phase=TIME_PHASE),
+            # the default of before 2026-12-17's fourth change: on clean real-like recordings it keeps the
+            # labels where the default's repair moves them toward the other demos (docs/method.md)
+            "recovery, repair detrended": CurationConfig.from_preset(
+                NEW, phase=TIME_PHASE, repair_detrend=True
+            ),
         }
         if args.rows != "report":  # a tuning set: is each variant still calibrated on clean data?
             configs.update(

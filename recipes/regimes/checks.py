@@ -6,7 +6,8 @@
 * detection AUROC of 1 - w against the planted segments on the project's 20- and 200-demo sets
   (:func:`pacer_curate.synthetic.make_demos`, held-out seeds);
 * real-like clean recordings: 4 return-home 6-D arm demos and 100 26-D teleop demos with per-demo offsets
-  and pace: the fraction of frames with w < 0.5.
+  and pace: the fraction of frames with w < 0.5, and how far the repaired labels are from the operator's
+  noise-free command against the recorded ones (do no harm: at most about 1).
 
 Every check forces the phase (``time`` unless stated) so that it measures trust, not the phase estimator.
 """
@@ -76,20 +77,36 @@ def detection(config: CurationConfig, seeds=CHECK_SEEDS, sizes=(20, 200)) -> dic
     return out
 
 
-def real_like(config: CurationConfig, seeds=CHECK_SEEDS) -> dict[str, dict]:
-    """Fraction of frames with w < 0.5 on the clean real-like recordings (time phase)."""
+def _real_like_frames(recording: tuple[np.ndarray, ...], config: CurationConfig) -> dict[str, float]:
+    """w shares and the labels' error on one clean real-like recording (state, action, episode, command).
+
+    ``label error``: mean ||y* - c|| over the raw labels' mean ||a - c||, c the operator's noise-free
+    command; 1 = the repaired labels are as far from what the operator meant as the recorded ones (do no
+    harm), above 1 = the repair moved them away from it (toward the other demos)."""
+    state, action, episode, command = recording
+    res = curate(state, action, episode, config)
+    w = res.weight
+    error = (
+        np.linalg.norm(res.target - command, axis=1).mean() / np.linalg.norm(action - command, axis=1).mean()
+    )
+    return {"w<0.5": float(np.mean(w < 0.5)), "w>=0.9": float(np.mean(w >= 0.9)), "label error": float(error)}
+
+
+REAL_LIKE = (
+    ("4 return-home demos, 6-D", lambda s: return_home_demos(4, 6, s, with_command=True)),
+    ("100 teleop demos, 26-D", lambda s: teleop_demos(100, 26, s, with_command=True)),
+)
+"""The clean real-like recordings of the checks (the 100-demo one on the first seed only)."""
+
+
+def real_like(config: CurationConfig, seeds=CHECK_SEEDS, quick: bool = False) -> dict[str, dict]:
+    """On the clean real-like recordings (time phase): the shares of frames with w < 0.5 and w >= 0.9,
+    and the labels' error against the operator's noise-free command relative to the raw labels'
+    (:func:`_real_like_frames`); ``quick``: the small recording on one seed."""
     out: dict[str, dict] = {}
-    for name, make in (
-        ("4 return-home demos, 6-D", lambda s: return_home_demos(4, 6, s)),
-        ("100 teleop demos, 26-D", lambda s: teleop_demos(100, 26, s)),
-    ):
-        low, high = [], []
-        for s in seeds if "4 " in name else seeds[:1]:
-            state, action, episode = make(s)
-            w = _weights(state, action, episode, config)
-            low.append(np.mean(w < 0.5))
-            high.append(np.mean(w >= 0.9))
-        out[name] = {"w<0.5": float(np.mean(low)), "w>=0.9": float(np.mean(high))}
+    for name, make in REAL_LIKE[:1] if quick else REAL_LIKE:
+        per_seed = [_real_like_frames(make(s), config) for s in (seeds if "4 " in name else seeds[:1])]
+        out[name] = {k: float(np.mean([r[k] for r in per_seed])) for k in per_seed[0]}
     return out
 
 
@@ -104,17 +121,8 @@ def run_checks(configs: dict[str, CurationConfig], quick: bool = False) -> dict:
         out[name] = {
             "clean": clean_calibration(cfg, seeds, dims),
             "detection": detection(cfg, seeds, sizes),
-            "real_like": real_like(cfg, seeds) if not quick else real_like_quick(cfg),
+            "real_like": real_like(cfg, seeds, quick),
             "config": {k: v for k, v in dataclasses.asdict(cfg).items()},
         }
         out[name]["seconds"] = time.perf_counter() - t0
     return out
-
-
-def real_like_quick(config: CurationConfig) -> dict[str, dict]:
-    """The real-like check on the small recording only (for ``--quick``)."""
-    state, action, episode = return_home_demos(4, 6, CHECK_SEEDS[0])
-    w = _weights(state, action, episode, config)
-    return {
-        "4 return-home demos, 6-D": {"w<0.5": float(np.mean(w < 0.5)), "w>=0.9": float(np.mean(w >= 0.9))}
-    }

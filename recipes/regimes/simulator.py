@@ -234,18 +234,24 @@ def path_metrics(traj: np.ndarray, dim: int, task_seed: int = 0) -> dict[str, np
 
 
 def return_home_demos(
-    n_demos: int = 4, dim: int = 6, seed: int = 0, frames: tuple[int, int] = (180, 260)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n_demos: int = 4,
+    dim: int = 6,
+    seed: int = 0,
+    frames: tuple[int, int] = (180, 260),
+    *,
+    with_command: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Clean arm demos that start and end at the same home pose (state: joint angles; action: velocity).
 
     Each demo goes home -> a reach pose (per-demo offset of ~0.05 rad per joint) -> home, with a
     per-demo pace and smooth timing, a proportional tracking operator and white command noise.
-    Returns (state, action, episode_index).
+    Returns (state, action, episode_index), and with ``with_command`` the operator's noise-free command
+    at each frame too (what a label should be; the same random draws either way).
     """
     rng = np.random.default_rng(seed)
     home = rng.uniform(-0.5, 0.5, dim)
     reach = home + rng.uniform(-0.8, 0.8, dim)
-    xs, acts, eps = [], [], []
+    xs, acts, eps, cmds = [], [], [], []
     for i in range(n_demos):
         n = int(rng.integers(frames[0], frames[1] + 1))
         target = reach + 0.05 * rng.normal(size=dim)
@@ -256,31 +262,41 @@ def return_home_demos(
         v_ref = np.diff(ref, axis=0) * FPS
         x = np.empty((n, dim))
         a = np.empty((n, dim))
+        c = np.empty((n, dim))
         pos = home + 0.01 * rng.normal(size=dim)
         for t in range(n):
             x[t] = pos
-            a[t] = v_ref[t] + 2.0 * (ref[t] - pos) + 0.01 * rng.normal(size=dim)
+            c[t] = v_ref[t] + 2.0 * (ref[t] - pos)
+            a[t] = c[t] + 0.01 * rng.normal(size=dim)
             pos = pos + a[t] / FPS
         xs.append(x)
         acts.append(a)
+        cmds.append(c)
         eps.append(np.full(n, i))
-    return np.concatenate(xs), np.concatenate(acts), np.concatenate(eps).astype(np.int64)
+    out = np.concatenate(xs), np.concatenate(acts), np.concatenate(eps).astype(np.int64)
+    return (*out, np.concatenate(cmds)) if with_command else out
 
 
 def teleop_demos(
-    n_demos: int = 100, dim: int = 26, seed: int = 0, frames: tuple[int, int] = (120, 240)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n_demos: int = 100,
+    dim: int = 26,
+    seed: int = 0,
+    frames: tuple[int, int] = (120, 240),
+    *,
+    with_command: bool = False,
+) -> tuple[np.ndarray, ...]:
     """Clean high-dimensional teleop demos with per-demo offsets and pace (a humanoid-like recording).
 
     The state is a ``dim``-D joint vector following a shared smooth motion plus a per-demo constant offset
     (posture) and a per-demo amplitude; the action is the next joint *target* (position control: action =
-    state + velocity / fps + noise), as in many teleop datasets. Returns (state, action, episode_index).
+    state + velocity / fps + noise), as in many teleop datasets. Returns (state, action, episode_index),
+    and with ``with_command`` the noise-free target at each frame too (the same random draws either way).
     """
     rng = np.random.default_rng(seed)
     freq = rng.uniform(0.5, 1.5, dim)
     phase0 = rng.uniform(0, 2 * np.pi, dim)
     amp = rng.uniform(0.1, 0.6, dim)
-    xs, acts, eps = [], [], []
+    xs, acts, eps, cmds = [], [], [], []
     for i in range(n_demos):
         n = int(rng.integers(frames[0], frames[1] + 1))
         offset = 0.08 * rng.normal(size=dim)
@@ -291,13 +307,18 @@ def teleop_demos(
         v_ref = np.diff(ref, axis=0) * FPS
         x = np.empty((n, dim))
         a = np.empty((n, dim))
+        c = np.empty((n, dim))
         pos = ref[0] + 0.01 * rng.normal(size=dim)
         for t in range(n):
             x[t] = pos
-            vel = v_ref[t] + 3.0 * (ref[t] - pos) + 0.02 * rng.normal(size=dim)
+            law = v_ref[t] + 3.0 * (ref[t] - pos)
+            vel = law + 0.02 * rng.normal(size=dim)
+            c[t] = pos + law / FPS
             a[t] = pos + vel / FPS
             pos = pos + vel / FPS
         xs.append(x)
         acts.append(a)
+        cmds.append(c)
         eps.append(np.full(n, i))
-    return np.concatenate(xs), np.concatenate(acts), np.concatenate(eps).astype(np.int64)
+    out = np.concatenate(xs), np.concatenate(acts), np.concatenate(eps).astype(np.int64)
+    return (*out, np.concatenate(cmds)) if with_command else out

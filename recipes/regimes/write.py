@@ -63,8 +63,11 @@ CHECK_TABLES: tuple[tuple[str, str, str, Callable[[dict], str]], ...] = (
     (
         "real_like",
         "recording",
-        "Real-like clean recordings, time phase: fraction of frames with w < 0.5 (target <= 0.15).",
-        lambda c: f"{c['w<0.5']:.3f}",
+        "Real-like clean recordings, time phase: fraction of frames with w < 0.5 (target <= 0.15). In "
+        "brackets, where the run measured it: the labels' error against the operator's noise-free command, "
+        "mean ||y* - c|| over the recorded labels' mean ||a - c|| (do no harm: at most about 1; above 1 the "
+        "repair moved clean labels away from what the operator meant, toward the other demos).",
+        lambda c: f"{c['w<0.5']:.3f}" + (f" ({c['label error']:.2f})" if "label error" in c else ""),
     ),
 )
 """The tables of the checks section: (section of a check's results, row header, caption, cell format)."""

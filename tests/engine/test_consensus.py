@@ -228,6 +228,27 @@ def test_default_does_not_flag_real_like_recordings(seed: int) -> None:
             assert np.mean(w < 0.5) <= 0.15
 
 
+def test_repair_detrend_keeps_clean_real_like_labels_where_the_default_moves_them(seed: int) -> None:
+    """A limitation of the default, pinned (docs/method.md, "Demos that differ on purpose"): on clean
+    real-like recordings whose demos differ in posture, reach target or amplitude, its repair judges
+    against the other demos alone and moves labels away from the operator's noise-free command, toward
+    them (1.4-3.1x the recorded labels' error here); ``--repair-detrend`` keeps them (at most 1.05x). A
+    default that stops doing so should change the second assertion and those docs."""
+    from recipes.regimes.simulator import return_home_demos, teleop_demos
+
+    for state, action, episode, command in (
+        return_home_demos(4, 6, seed, with_command=True),
+        teleop_demos(30, 26, seed, with_command=True),
+    ):
+        raw = np.linalg.norm(action - command, axis=1).mean()
+        kept, default = (
+            np.linalg.norm(curate(state, action, episode, cfg).target - command, axis=1).mean() / raw
+            for cfg in (CurationConfig(phase=TIME, repair_detrend=True), CurationConfig(phase=TIME))
+        )
+        assert kept <= 1.05
+        assert default > 1.2
+
+
 def _planted(seed: int, magnitude: float):
     """Clean demos with one 10-frame biased segment and one isolated single-frame spike (actions only)."""
     d = make_demos(n_demos=10, dim=3, segments_per_demo=(0, 0), seed=seed)
