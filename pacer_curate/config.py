@@ -302,7 +302,9 @@ class CurationConfig:
         "trust does (its z for the repair's strength, and the consensus plus the demo's own running median "
         "as the target). That running median takes in part of a slip and the operator's recovery after "
         "it, so by default the repair judges and repairs against the consensus alone (true: the default "
-        "before 2026-12-17); the trust w is the same either way.",
+        "before 2026-12-17); the trust w is the same either way. Use it on recordings whose demos differ on "
+        "purpose (reach target, posture, amplitude: most real teleoperation), whose clean labels the default "
+        'pulls toward the other demos (docs/method.md, "Demos that differ on purpose").',
     )
     z_deadzone: float = param(
         2.0,
