@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,19 @@ LABELS = {
     "pacer_default": "PACER (default)",
     "pacer_paper_cyclic": "PACER (paper), cyclic phase",
 }
+PAPER_ARGS = ("--preset", "paper")
+"""The "pacer" row's curation unless ``--curate-args`` says otherwise (``experiment.Plan.curate_args``)."""
+
+
+def row_labels(curate_args: tuple[str, ...] | list[str] = PAPER_ARGS) -> dict[str, str]:
+    """The row names of a run: the "pacer" row is "PACER (paper)" only when it curated with the paper's
+    preset; with other ``--curate-args`` it is named by them ("PACER (`pacer-curate --repair-detrend`)")."""
+    labels = dict(LABELS)
+    if tuple(curate_args) != PAPER_ARGS:
+        labels["pacer"] = f"PACER (`{shlex.join(['pacer-curate', *curate_args])}`)"
+    return labels
+
+
 ROWS_NOTE = (
     "Rows: *PACER (paper)* is the paper's math (`pacer-curate --preset paper`: its learned state-only "
     "phase, z = r / MAD, labels pulled to the action-only per-bin median); *PACER (default)* is this "
@@ -83,7 +97,7 @@ def fmt(x: float | None, digits: int = 1) -> str:
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
-def markdown_table(table: dict) -> str:
+def markdown_table(table: dict, labels: dict[str, str] = LABELS) -> str:
     rows = [
         "| Method | Clean return ↑ | Perturbed return ↑ |",
         "|---|---|---|",
@@ -93,11 +107,11 @@ def markdown_table(table: dict) -> str:
         for setting in ("clean", "perturbed"):
             s = by_setting.get(setting)
             cells.append("—" if s is None else f"{fmt(s['mean'])} ± {fmt(s['std'])} [{fmt(s['ci95'])}]")
-        rows.append(f"| {LABELS.get(method, method)} | {cells[0]} | {cells[1]} |")
+        rows.append(f"| {labels.get(method, method)} | {cells[0]} | {cells[1]} |")
     return "\n".join(rows)
 
 
-def plot_returns(returns: dict, table: dict, path: Path) -> None:
+def plot_returns(returns: dict, table: dict, path: Path, labels: dict[str, str] = LABELS) -> None:
     """Bar chart: mean return per method and setting, error bars = std across seeds, dots = per-seed means."""
     import matplotlib
 
@@ -115,7 +129,7 @@ def plot_returns(returns: dict, table: dict, path: Path) -> None:
         for p, m in zip(pos, methods, strict=True):
             seed_means = table[m][setting]["seed_means"]
             ax.scatter(np.full(len(seed_means), p), seed_means, s=10, color="black", zorder=3)
-    ax.set_xticks(x, [LABELS.get(m, m) for m in methods])
+    ax.set_xticks(x, [labels.get(m, m) for m in methods])
     ax.set_ylabel("episodic return")
     ax.set_title("Hopper-v4: return per method (bars: mean over seeds, dots: per-seed means)", fontsize=9)
     ax.legend(frameon=False)
@@ -132,6 +146,7 @@ def _minutes(seconds: float) -> str:
 
 def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, command: str) -> str:
     plan, demos, det, budget = result["plan"], result["demos"], result["detection"], result["budget"]
+    labels = row_labels(plan.get("curate_args", PAPER_ARGS))
     expert = result.get("expert")
     figure_ref = figure.relative_to(doc.parent) if figure.is_relative_to(doc.parent) else figure
     lines = [
@@ -143,7 +158,7 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "",
         "## Result",
         "",
-        markdown_table(table),
+        markdown_table(table, labels),
         "",
         f"Mean ± std across {plan['seeds'].__len__()} training seeds' mean returns, 95% CI half-width "
         f"(Student t) in brackets; each seed is evaluated on {plan['episodes']} episodes per setting "
@@ -161,8 +176,8 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         for setting, c in claim_check(table, method=method).items():
             verdict = "**holds**" if c["holds"] else "**does not hold**"
             lines.append(
-                f"- {setting}: {LABELS[method]} {fmt(table[method][setting]['mean'])} vs best baseline "
-                f"{LABELS.get(c['best_baseline'], c['best_baseline'])} {fmt(c['baseline_mean'])}: "
+                f"- {setting}: {labels[method]} {fmt(table[method][setting]['mean'])} vs best baseline "
+                f"{labels.get(c['best_baseline'], c['best_baseline'])} {fmt(c['baseline_mean'])}: "
                 f"gain {100 * c['gain']:+.1f}% → {verdict} here."
             )
     lines += [
@@ -175,7 +190,7 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "the phase from each run's `meta/pacer/curation.json` (`phase_quality`: method, verdict, median "
         "per-episode Kendall tau against the frame index).",
         "",
-        detection_table(result.get("pacer_rows", {"pacer": det})),
+        detection_table(result.get("pacer_rows", {"pacer": det}), labels),
         "",
         "## Setup",
         "",
@@ -197,7 +212,7 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
         "(paper: 240 epochs), "
         f"seeds {list(plan['seeds'])}: "
         + "; ".join(
-            f"{LABELS.get(m, m)} {b['steps']} steps × batch {b['batch_size']}" for m, b in budget.items()
+            f"{labels.get(m, m)} {b['steps']} steps × batch {b['batch_size']}" for m, b in budget.items()
         )
         + f" (BC-RNN: windows of 32 frames, an epoch = frames / {plan['rnn_stride']} windows as in the "
         "paper's stride 16; the others: an epoch = all frames; the policy plugin's batch 256 instead of the "
@@ -229,7 +244,7 @@ def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, 
     return "\n".join(lines)
 
 
-def detection_table(rows: dict) -> str:
+def detection_table(rows: dict, labels: dict[str, str] = LABELS) -> str:
     """One line per PACER row: detection metrics at w < 0.5 and the phase its curation used."""
     keys = ("auroc", "precision", "recall", "flagged_fraction", "corrupted_fraction")
     lines = [
@@ -240,7 +255,7 @@ def detection_table(rows: dict) -> str:
         phase = det.get("phase") or {}
         shown = f"{phase.get('method')} ({phase.get('verdict')}, {fmt(phase.get('kendall_tau_median'), 2)})"
         cells = " | ".join(fmt(det.get(k, float("nan")), 3) for k in keys)
-        lines.append(f"| {LABELS.get(method, method)} | {cells} | {shown if phase else 'n/a'} |")
+        lines.append(f"| {labels.get(method, method)} | {cells} | {shown if phase else 'n/a'} |")
     return "\n".join(lines)
 
 
@@ -275,7 +290,7 @@ def write_report(result: dict, work: Path, doc: Path, figure: Path, command: str
     (work / "results.json").write_text(
         json.dumps({**result, "table": table, "claim": claim}, indent=2) + "\n"
     )
-    plot_returns(result["returns"], table, figure)
+    plot_returns(result["returns"], table, figure, row_labels(result["plan"].get("curate_args", PAPER_ARGS)))
     text = render_doc(result, table, claim, figure, doc, command)
     kept = ""
     if doc.exists() and HAND_WRITTEN in doc.read_text():

@@ -121,3 +121,15 @@ def test_parallel_training_needs_one_process_per_run():
     runner = Runner(Plan(jobs=2, train_backend="inprocess"), ROOT / "outputs" / "unused", verbose=False)
     with pytest.raises(ValueError, match="--train-backend lerobot-train"):
         runner.train(n_frames=100)
+
+
+def test_the_pacer_row_is_named_by_its_curation_when_curate_args_are_not_the_papers():
+    """`--curate-args` replaces the paper preset of the "pacer" row: the page must not call that row
+    "PACER (paper)" (it did, on the paired check of --repair-detrend of 2026-12-23)."""
+    from recipes.hopper.report import row_labels
+
+    assert row_labels()["pacer"] == "PACER (paper)"
+    assert row_labels(["--preset", "paper"])["pacer"] == "PACER (paper)"
+    assert row_labels(["--repair-detrend"])["pacer"] == "PACER (`pacer-curate --repair-detrend`)"
+    assert row_labels([])["pacer"] == "PACER (`pacer-curate`)"
+    assert row_labels(["--repair-detrend"])["pacer_default"] == "PACER (default)"
