@@ -144,9 +144,10 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
 
-def render_doc(result: dict, table: dict, claim: dict, figure: Path, doc: Path, command: str) -> str:
+def render_doc(
+    result: dict, table: dict, claim: dict, figure: Path, doc: Path, command: str, labels: dict[str, str]
+) -> str:
     plan, demos, det, budget = result["plan"], result["demos"], result["detection"], result["budget"]
-    labels = row_labels(plan.get("curate_args", PAPER_ARGS))
     expert = result.get("expert")
     figure_ref = figure.relative_to(doc.parent) if figure.is_relative_to(doc.parent) else figure
     lines = [
@@ -290,8 +291,9 @@ def write_report(result: dict, work: Path, doc: Path, figure: Path, command: str
     (work / "results.json").write_text(
         json.dumps({**result, "table": table, "claim": claim}, indent=2) + "\n"
     )
-    plot_returns(result["returns"], table, figure, row_labels(result["plan"].get("curate_args", PAPER_ARGS)))
-    text = render_doc(result, table, claim, figure, doc, command)
+    labels = row_labels(result["plan"].get("curate_args", PAPER_ARGS))
+    plot_returns(result["returns"], table, figure, labels)
+    text = render_doc(result, table, claim, figure, doc, command, labels)
     kept = ""
     if doc.exists() and HAND_WRITTEN in doc.read_text():
         kept = doc.read_text().split(HAND_WRITTEN, 1)[1]

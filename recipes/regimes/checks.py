@@ -93,10 +93,11 @@ def _real_like_frames(recording: tuple[np.ndarray, ...], config: CurationConfig)
 
 
 REAL_LIKE = (
-    ("4 return-home demos, 6-D", lambda s: return_home_demos(4, 6, s, with_command=True)),
-    ("100 teleop demos, 26-D", lambda s: teleop_demos(100, 26, s, with_command=True)),
+    ("4 return-home demos, 6-D", lambda s: return_home_demos(4, 6, s, with_command=True), True),
+    ("100 teleop demos, 26-D", lambda s: teleop_demos(100, 26, s, with_command=True), False),
 )
-"""The clean real-like recordings of the checks (the 100-demo one on the first seed only)."""
+"""The clean real-like recordings of the checks: (name, maker of one seed's recording, whether every check
+seed runs it; the 100-demo one runs on the first seed only)."""
 
 
 def real_like(config: CurationConfig, seeds=CHECK_SEEDS, quick: bool = False) -> dict[str, dict]:
@@ -104,8 +105,8 @@ def real_like(config: CurationConfig, seeds=CHECK_SEEDS, quick: bool = False) ->
     and the labels' error against the operator's noise-free command relative to the raw labels'
     (:func:`_real_like_frames`); ``quick``: the small recording on one seed."""
     out: dict[str, dict] = {}
-    for name, make in REAL_LIKE[:1] if quick else REAL_LIKE:
-        per_seed = [_real_like_frames(make(s), config) for s in (seeds if "4 " in name else seeds[:1])]
+    for name, make, every_seed in REAL_LIKE[:1] if quick else REAL_LIKE:
+        per_seed = [_real_like_frames(make(s), config) for s in (seeds if every_seed else seeds[:1])]
         out[name] = {k: float(np.mean([r[k] for r in per_seed])) for k in per_seed[0]}
     return out
 
