@@ -22,6 +22,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from pacer_curate.schema import POSITION_TARGET_RATIO
+
 PhaseMethod = Literal["auto", "learned", "time", "aligned", "cyclic"]
 PhaseNorm = Literal["global", "per_demo", "quantile"]
 ZScore = Literal["paper", "centred"]
@@ -33,6 +35,7 @@ Align = Literal["bin", "nearest"]
 GainScope = Literal["global", "per_bin"]
 GainFit = Literal["level", "difference"]
 ZPool = Literal["median", "residual"]
+ActionFrame = Literal["auto", "absolute", "delta"]
 
 SEED_MAX = 2**31 - 1
 """Largest accepted seed: numpy's and torch's generators accept it, and ``seed + task`` stays in range."""
@@ -233,6 +236,15 @@ class CurationConfig:
         "evidence either way) or widen (use the nearest bins that other demos reach).",
         cli="no-support-bins",
     )
+    action_frame: ActionFrame = param(
+        "auto",
+        "(not in the paper) The frame the trust and the repair compare actions in: absolute (a as "
+        "recorded, Sec. 3.4) or delta (u = a - x, the step asked of the arm from its state; the repaired "
+        "label is u* + x), so that demos whose postures differ are not pulled toward each other's; auto: "
+        "delta when the actions are position targets of the state (same dimension, median ||a - x|| below "
+        f"{POSITION_TARGET_RATIO} of the states' median spread: most LeRobot arms), else absolute. The "
+        "ribbon stays of the recorded actions.",
+    )
     anchor: Anchor = param(
         "state",
         "phase: the anchor is the LOO median action alpha_a^(-i)[b] of the phase bin (Sec. 3.4); state "
@@ -397,6 +409,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "recovery": {},  # the default's name while it was under evaluation (recipes and docs/results use it)
     "paper": {
         "z_score": "paper",
+        "action_frame": "absolute",
         "lambda_debias": 0.5,
         "rho_0": 0.5,
         "eta_0": 0.5,

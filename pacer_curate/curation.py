@@ -299,6 +299,11 @@ def curate_dataset(
         raise CurationError(str(err)) from err
     for message in res.warnings:
         log(f"warning: {message}")
+    if config.action_frame == "auto" and "delta" in res.action_frame.values():
+        log(
+            f"'{action_key}' holds position targets of '{state_key}': trust and repair compare "
+            f"{action_key} - {state_key} (--action-frame absolute to compare the actions as recorded)"
+        )
 
     action_ft = src.features[action_key]
     target_ft = {"dtype": "float32", "shape": list(action_ft["shape"]), "names": action_ft.get("names")}
@@ -333,6 +338,7 @@ def curate_dataset(
         "seed": config.seed,
         "hyperparameters": config.to_dict(),
         "tangent": {str(g): t for g, t in res.tangent.items()},
+        "action_frame": {str(g): f for g, f in res.action_frame.items()},
         "summary": {
             "episodes": len(summaries),
             "frames": int(len(episode)),

@@ -16,6 +16,7 @@ import numpy as np
 from pacer_curate import trust
 from pacer_curate.config import CurationConfig
 from pacer_curate.consensus import consensus_weight, curate_consensus, uses_consensus
+from pacer_curate.frame import choose_action_frame
 from pacer_curate.phase import estimate_phase_report, phase_rate
 from pacer_curate.repair import choose_tangent, ema_smooth, pseudo_labels, row_blocks
 from pacer_curate.ribbon import Ribbon, assign_bins, compute_ribbon, state_speed
@@ -52,6 +53,7 @@ class CurationResult:
     support: np.ndarray
     ribbons: dict[int, Ribbon]
     tangent: dict[int, str]
+    action_frame: dict[int, str]  # group -> "absolute" or "delta" (--action-frame; not in the paper)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     phase_quality: dict[int, dict] = field(default_factory=dict)  # group -> phase-quality report (JSON-able)
@@ -124,13 +126,23 @@ def _curate_group(
     # Pace-normalised residuals (not in the paper): work with the action per unit of phase, rescaled to the
     # typical rate, and map the repaired label back to the demo's own pace at the end.
     pace = None
-    work = action  # a / 1 is a: no copy without the pace
+    shown = action  # a / 1 is a: no copy without the pace
     if cfg.residual == "pace":
         rate = phase_rate(phase, episode, cyclic=phase_report["cyclic"])
         pace = rate / np.median(rate)
-        work = action / pace[:, None]
+        shown = action / pace[:, None]
     speed = state_speed(state, episode)
-    ribbon = compute_ribbon(state, work, speed, bin_index, episode, cfg.bins, phase_report["cyclic"])
+    cyclic = phase_report["cyclic"]
+    ribbon = compute_ribbon(state, shown, speed, bin_index, episode, cfg.bins, cyclic)
+    # The action frame (not in the paper, frame.py): position targets are compared as u = a - x
+    frame = choose_action_frame(state, action, cfg.action_frame)
+    work, repair_ribbon = shown, ribbon
+    if frame == "delta":
+        work = action - state
+        if pace is not None:
+            work /= pace[:, None]
+        if cfg.rho_0 > 0 or cfg.eta_0 > 0:  # steps 3-4 of the repair read the ribbon: the one of u
+            repair_ribbon = compute_ribbon(state, work, speed, bin_index, episode, cfg.bins, cyclic)
     t2 = time.perf_counter()
 
     def phase_stats() -> LooStats:
@@ -161,16 +173,18 @@ def _curate_group(
         repair_z = z
     t3 = time.perf_counter()
 
-    tangent = choose_tangent(state, action, episode, cfg.tangent)
+    tangent = choose_tangent(state, action if frame == "absolute" else work, episode, cfg.tangent)
     # w_r of --repair-deadzone, --repair-tukey-c and --repair-detrend (not in the paper): the trust itself
     # when the repair's z, dead zone and cutoff are the trust's
     strength = weight
     if repair_z is not z or cfg.repair_deadzone != cfg.z_deadzone or cfg.repair_tukey_c != cfg.tukey_c:
         strength = consensus_weight(repair_z, support, cfg.repair_tukey_c, cfg.w_min, cfg.repair_deadzone)
-    target = _repair(work, loo_anchor, support > 0, strength, ribbon, bin_index, tangent, cfg)
+    target = _repair(work, loo_anchor, support > 0, strength, repair_ribbon, bin_index, tangent, cfg)
     if pace is not None:
         np.multiply(target, pace[:, None], out=target)
     target = ema_smooth(target, weight, episode, cfg.kappa, copy=False)
+    if frame == "delta":  # back to the recorded frame: y* = u* + x
+        np.add(target, state, out=target)
     t4 = time.perf_counter()
     for stage, dt in [("phase", t1 - t0), ("ribbon", t2 - t1), ("trust", t3 - t2), ("repair", t4 - t3)]:
         timings[stage] = timings.get(stage, 0.0) + dt
@@ -185,6 +199,7 @@ def _curate_group(
         support=support,
         ribbon=ribbon,
         tangent=tangent,
+        action_frame=frame,
         phase_quality=phase_report,
     )
 
@@ -280,6 +295,7 @@ def curate(
     out: dict[str, np.ndarray] = {}
     ribbons: dict[int, Ribbon] = {}
     tangents: dict[int, str] = {}
+    frames_of: dict[int, str] = {}
     timings: dict[str, float] = {}
     warnings: list[str] = []
     phase_quality: dict[int, dict] = {}
@@ -317,6 +333,7 @@ def curate(
             for key in out:
                 out[key][rows] = res[key]
         ribbons[int(g)], tangents[int(g)] = res["ribbon"], res["tangent"]
+        frames_of[int(g)] = res["action_frame"]
         phase_quality[int(g)] = res["phase_quality"]
         if res["phase_quality"]["warning"]:
             warnings.append(f"{label}: {res['phase_quality']['warning']}")
@@ -332,6 +349,7 @@ def curate(
     return CurationResult(
         ribbons=ribbons,
         tangent=tangents,
+        action_frame=frames_of,
         timings=timings,
         warnings=warnings,
         phase_quality=phase_quality,

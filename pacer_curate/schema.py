@@ -37,6 +37,9 @@ HIGH_TRUST = 0.9
 """Frames with w at or above this count as trusted: the run record says how far their labels moved."""
 LABEL_MOVED = 0.01
 """A label counts as moved when ||y* - a|| exceeds this fraction of the mean ||a|| (the run record)."""
+POSITION_TARGET_RATIO = 0.2
+"""``--action-frame auto`` takes the actions for position targets of the state (and curates a - x) when
+median ||a - x|| is below this fraction of median ||x - median x|| (pacer_curate/frame.py)."""
 
 META_DIR = "meta/pacer"
 CURATION_PATH = f"{META_DIR}/curation.json"

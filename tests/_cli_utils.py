@@ -48,9 +48,11 @@ def make_dataset(
     state_names: object = "flat",
     data_files_size_in_mb: float | None = None,
     video_files_size_in_mb: float | None = None,
+    position_targets: bool = False,
     seed: int = 0,
 ) -> Path:
-    """A LeRobot v3.0 dataset at ``root`` written with ``LeRobotDataset.create`` (``n_episodes`` per task)."""
+    """A LeRobot v3.0 dataset at ``root`` written with ``LeRobotDataset.create`` (``n_episodes`` per task);
+    the actions are velocities of the state, or with ``position_targets`` the next state x + a / fps."""
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -87,10 +89,11 @@ def make_dataset(
     )
     rng = np.random.default_rng(seed)
     for task, ep in demos_by_task(n_episodes, dim, tasks, seed):
+        action = ep["state"] + ep["action"] / 30 if position_targets else ep["action"]
         for t in range(len(ep["state"])):
             frame = {
                 "observation.state": ep["state"][t].astype(np.float32),
-                "action": ep["action"][t].astype(np.float32),
+                "action": action[t].astype(np.float32),
                 "task": f"task {task}",
             }
             if environment_state:

@@ -76,9 +76,13 @@ REPORT = Path("docs/results/regimes.md")
 
 
 def _notes(quick: bool, rows: str, out: Path) -> str:
-    """The hand-written notes, for the full report only (they discuss its rows and numbers)."""
-    full = not quick and rows == "report" and out == REPORT
-    return NOTES.read_text() if NOTES.exists() and full else ""
+    """The hand-written notes of a full run written to its default page: notes.md for the report,
+    notes_<rows>.md for a row set that has one (they discuss those rows and numbers)."""
+    suffix = "" if rows == "report" else "_" + rows.replace("-", "_")
+    if quick or out != REPORT.with_name(f"regimes{suffix}.md"):
+        return ""
+    notes = NOTES.with_name(f"notes{suffix}.md")
+    return notes.read_text() if notes.exists() else ""
 
 
 def _seed_job(args: tuple) -> CellResult:
@@ -157,6 +161,11 @@ def main(argv: list[str] | None = None) -> int:
             # labels where the default's repair moves them toward the other demos (docs/method.md)
             "recovery, repair detrended": CurationConfig.from_preset(
                 NEW, phase=TIME_PHASE, repair_detrend=True
+            ),
+            # position targets compared as recorded, as before --action-frame (2026-12-23): on the teleop
+            # recording the default compares a - x (docs/method.md)
+            "recovery, actions as recorded": CurationConfig.from_preset(
+                NEW, phase=TIME_PHASE, action_frame="absolute"
             ),
         }
         if args.rows != "report":  # a tuning set: is each variant still calibrated on clean data?

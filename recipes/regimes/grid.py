@@ -89,6 +89,11 @@ class Row:
     kind: str  # bc | oracle | oracle_frames | pacer | curated | weights_only | repair_only
     preset: str = "default"
     overrides: tuple[tuple[str, Any], ...] = ()
+    recorded: str = "velocity"
+    """What the curation is given as the action: the simulator's commanded ``velocity`` a, or the position
+    ``targets`` x + a / fps an arm under position control is sent (most LeRobot recordings). The labels are
+    turned back into velocities, (y* - x) fps, so the policy, its training and its rollouts are the same
+    and only the curation differs."""
 
     def config(self) -> CurationConfig:
         values = dict(self.overrides)
@@ -117,8 +122,10 @@ class Row:
             "weights_only": "raw actions, w",
             "repair_only": "y*, w = 1",
         }.get(self.kind, f"y*, w + {self.kind.removeprefix('curated_rw')} (1 - w)")
+        given = ", curating the position targets x + a / fps" if self.recorded == "targets" else ""
         return (
             f"{how} of `CurationConfig.from_preset({self.preset!r}{', ' if opts else ''}{opts})`, time phase"
+            f"{given}"
         )
 
 
@@ -306,8 +313,21 @@ _DETREND_SETS: dict[str, tuple[Row, ...]] = {
         _BY_NAME["Oracle (clean command)"],
     ),
 }
+TARGET_ROWS: tuple[Row, ...] = (
+    *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+    Row("PACER (paper), targets", "pacer", "paper", recorded="targets"),
+    Row("PACER (recovery), targets", "pacer", NEW, recorded="targets"),
+    Row("recovery, targets as recorded", "pacer", NEW, (("action_frame", "absolute"),), recorded="targets"),
+    _BY_NAME["Oracle (clean command)"],
+)
+"""The benchmark's demos recorded as position targets (``--rows targets``, 2026-12-23): the same curations
+given x + a / fps instead of a. With ``--action-frame auto`` the default compares (x + a / fps) - x = a / fps,
+so "PACER (recovery), targets" should match "PACER (recovery)"; "targets as recorded" is the default
+comparing the targets themselves, as it did before ``--action-frame`` existed."""
+
 ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
+    "targets": TARGET_ROWS,
     "history": (
         *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
         *HISTORY,
@@ -317,7 +337,8 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
     **{name: tuple(_before_detrend_off(r) for r in rows) for name, rows in _DETREND_SETS.items()},
 }
 """Named sets of rows (``--rows``): ``report`` is the benchmark, ``history`` today's default beside the
-earlier ones (:data:`HISTORY`); the others are tuning runs kept so that the
+earlier ones (:data:`HISTORY`), ``targets`` the curations given position targets (:data:`TARGET_ROWS`); the
+others are tuning runs kept so that the
 numbers quoted from them in the notes can be reproduced: ``dead-zone`` on the tuning cells and seeds
 (``--tune --rows dead-zone``), ``dead-zone-validation`` its candidate on every cell with seeds that
 neither tuning nor the report used (``--rows dead-zone-validation --seeds 3 4 5 --no-checks``), both with
@@ -362,6 +383,8 @@ def labels_for(
         return {"label": demos.action, "weight": (~demos.corrupted).astype(float)}
     cfg = row.config()
     ckey = json.dumps(cfg.to_dict(), sort_keys=True, default=str)
+    if row.recorded != "velocity":
+        ckey += f"|recorded={row.recorded}"
     if ckey not in cache:
         path = None
         if cache_dir is not None:
@@ -372,9 +395,15 @@ def labels_for(
                 cache[ckey] = {k: f[k] for k in f.files}
         else:
             t0 = time.perf_counter()
-            res = curate(demos.state, demos.action, demos.episode_index, cfg, frame_index=demos.frame_index)
+            given = demos.action
+            if row.recorded == "targets":
+                given = demos.state + demos.action / demos.fps
+            res = curate(demos.state, given, demos.episode_index, cfg, frame_index=demos.frame_index)
+            target = res.target
+            if row.recorded == "targets":  # back to the velocity the policy is trained on
+                target = (res.target - demos.state) * demos.fps
             cache[ckey] = {
-                "target": res.target,
+                "target": target,
                 "weight": res.weight,
                 "seconds": np.array(time.perf_counter() - t0),
             }

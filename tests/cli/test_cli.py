@@ -99,11 +99,24 @@ def test_ribbon_and_run_record_are_written(base_in, base_out):
     assert record["input"]["fingerprint_sha256"] == dataset_io.fingerprint(base_in)
     assert record["hyperparameters"]["bins"] == 12 and record["hyperparameters"]["phase"]["steps"] == 30
     assert record["seed"] == 0
+    assert record["action_frame"] == {"0": "absolute"}  # velocities: curated as recorded
     assert {"read", "phase", "ribbon", "trust", "repair", "write", "total"} <= set(record["timings_s"])
     assert len(record["episodes"]) == 4
     assert {"frames", "mean_weight", "frac_low_weight"} <= set(record["episodes"][0])
     assert sum(e["frames"] for e in record["episodes"]) == record["summary"]["frames"]
     assert 0.0 <= record["detection"]["auroc"] <= 1.0  # the input has ground_truth.corrupted
+
+
+def test_position_target_actions_are_curated_as_steps_from_the_state_and_the_run_says_so(tmp_path, capsys):
+    src = make_dataset(tmp_path / "in", position_targets=True)
+    assert run_cli([src, tmp_path / "out", *[a for a in FAST if a != "--quiet"]]) == 0
+    assert "holds position targets of 'observation.state'" in capsys.readouterr().err
+    record = curation_record(tmp_path / "out")
+    assert record["action_frame"] == {"0": "delta"}
+    assert record["hyperparameters"]["action_frame"] == "auto"
+    table = data_table(tmp_path / "out")
+    action, target = (np.asarray(table.column(c).to_pylist()) for c in ("action", "pacer.action"))
+    assert np.abs(target - action).mean() < 0.1 * np.abs(action).mean()  # targets, not steps a - x
 
 
 def test_run_record_says_how_far_the_written_labels_are_from_the_recorded_actions(base_out):

@@ -232,8 +232,9 @@ def test_repair_detrend_keeps_clean_real_like_labels_where_the_default_moves_the
     """A limitation of the default, pinned (docs/method.md, "Demos that differ on purpose"): on clean
     real-like recordings whose demos differ in posture, reach target or amplitude, its repair judges
     against the other demos alone and moves labels away from the operator's noise-free command, toward
-    them (1.4-3.1x the recorded labels' error here); ``--repair-detrend`` keeps them (at most 1.05x). A
-    default that stops doing so should change the second assertion and those docs."""
+    them (1.4x the recorded labels' error on the return-home velocities; 1.3-2.1x on the teleop targets,
+    which the default already compares as a - x, 2.4-4.2x as recorded); ``--repair-detrend`` keeps them
+    (at most 1.05x). A default that stops doing so should change the second assertion and those docs."""
     from recipes.regimes.simulator import return_home_demos, teleop_demos
 
     for state, action, episode, command in (

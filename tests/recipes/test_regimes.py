@@ -198,7 +198,7 @@ def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None
 
     now = CurationConfig()
     for name, rows in ROW_SETS.items():
-        if name in ("report", "history"):
+        if name in ("report", "history", "targets"):  # not tuning sets: today's defaults
             continue
         lagged = name in ("few-demos", "detrend-validation")
         for r in rows:
@@ -214,6 +214,24 @@ def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None
     assert not now.repair_detrend and by_name["recovery, repair detrended"].repair_detrend
     before = by_name["recovery, first differences, repair c 4.685"]
     assert (before.gain_lag, before.repair_tukey_c, before.repair_detrend) == (1, 4.685, True)
+
+
+def test_rows_given_position_targets_curate_them_and_train_on_the_velocities_they_imply() -> None:
+    """--rows targets: the curation is given x + a / fps; with --action-frame auto the default compares
+    a / fps and its labels, turned back into velocities, are the velocity rows' (to the eps of z); compared
+    as recorded, they are not."""
+    from recipes.regimes.grid import TARGET_ROWS, labels_for
+
+    demos = make_demos(Regime("tiny", n_demos=5), seed=0)
+    by_name = {r.name: labels_for(r, demos, {}, None, "k") for r in TARGET_ROWS}
+    velocity, targets = by_name["PACER (recovery)"], by_name["PACER (recovery), targets"]
+    scale = np.abs(demos.action).mean()
+    assert np.abs(targets["label"] - velocity["label"]).max() < 0.05 * scale
+    np.testing.assert_array_equal(targets["weight"], velocity["weight"])
+    as_recorded = by_name["recovery, targets as recorded"]["label"]
+    assert np.abs(as_recorded - velocity["label"]).mean() > 0.05 * scale
+    paper, paper_targets = by_name["PACER (paper)"]["label"], by_name["PACER (paper), targets"]["label"]
+    assert np.abs(paper_targets - paper).mean() > 0.05 * scale  # the paper preset compares them as recorded
 
 
 def test_pacer_rows_train_with_the_weights_the_policy_would_use() -> None:
