@@ -9,7 +9,8 @@ For each seed, with the normalised-time phase (the trust and the repair, not the
 * clean teleop (``recipes.regimes.simulator.teleop_demos(30, 26, seed)``: position targets, per-demo
   posture, amplitude and pace): the repaired labels' error against the operator's noise-free command over
   the recorded labels' (1 = do no harm) for the default (``--action-frame auto``, which takes the delta
-  frame here), the default with ``--action-frame absolute``, and ``--repair-detrend``;
+  frame here), the default with ``--action-frame absolute``, and with ``--no-repair-detrend`` (the
+  repair against the consensus alone, the default from 2026-12-17 to 2026-12-24);
 * slips hidden by posture (the regime simulator's base cell, 10 2-D demos with slips, recorded as position
   targets x + a / fps of a state with a 3 cm per-demo offset): AUROC of 1 - w against the planted slips,
   absolute and auto.
@@ -36,7 +37,7 @@ TIME = PhaseConfig(method="time")
 LABEL_ROWS = {
     "default (auto: delta)": CurationConfig(phase=TIME),
     "--action-frame absolute": CurationConfig(phase=TIME, action_frame="absolute"),
-    "--repair-detrend (auto: delta)": CurationConfig(phase=TIME, repair_detrend=True),
+    "--no-repair-detrend (auto: delta)": CurationConfig(phase=TIME, repair_detrend=False),
 }
 
 

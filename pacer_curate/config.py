@@ -304,19 +304,28 @@ class CurationConfig:
         41,
         "(not in the paper) Subtract from each residual vector its running median over this many frames of "
         "the demo before judging it (0 = off): slow, demo-wide departures (pace, posture) are not slips; a "
-        "slip shorter than half the window keeps its evidence. The trust uses it; the repair only with "
-        "--repair-detrend.",
+        "slip shorter than half the window keeps its evidence. The trust uses it; the repair has its own "
+        "(--repair-detrend-window).",
         interval=Interval(0, 100_000),
     )
     repair_detrend: bool = param(
-        False,
-        "(not in the paper) With --detrend-window: whether the repair uses the detrended residual as the "
-        "trust does (its z for the repair's strength, and the consensus plus the demo's own running median "
-        "as the target). That running median takes in part of a slip and the operator's recovery after "
-        "it, so by default the repair judges and repairs against the consensus alone (true: the default "
-        "before 2026-12-17); the trust w is the same either way. Use it on recordings whose demos differ on "
-        "purpose (reach target, posture, amplitude: most real teleoperation), whose clean labels the default "
-        'pulls toward the other demos (docs/method.md, "Demos that differ on purpose").',
+        True,
+        "(not in the paper) Whether the repair judges each residual after subtracting the demo's own "
+        "running median of it over --repair-detrend-window frames (its z for the repair's strength, and the "
+        "consensus plus that median as the target), so that a demo's slow, deliberate departure from the "
+        "others (reach target, posture, amplitude: most real teleoperation) stays in its labels while a "
+        "slip is repaired. --no-repair-detrend (the default from 2026-12-17 to 2026-12-24): the repair "
+        "judges and repairs against the consensus alone, which pulls such demos' clean labels toward the "
+        'other demos (docs/method.md, "Demos that differ on purpose"). The trust w is the same either way.',
+    )
+    repair_detrend_window: int = param(
+        121,
+        "(not in the paper) --repair-detrend: frames of the repair's running median. Longer than the trust's "
+        "--detrend-window, so that a slip shorter than half of it, with the operator's recovery after it, "
+        "keeps its evidence and is repaired (the 41 frames of the trust take in most of a 30-frame slip). "
+        "0 = --detrend-window: the repair uses the trust's own detrended residual (the default before "
+        "2026-12-17).",
+        interval=Interval(0, 100_000),
     )
     z_deadzone: float = param(
         2.0,
@@ -422,6 +431,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "gain_prior": 1.0,
         "gain_lag": 1,
         "detrend_window": 0,
+        "repair_detrend": False,
         "z_deadzone": 0.0,
         "repair_deadzone": 0.0,
         "repair_tukey_c": 4.685,

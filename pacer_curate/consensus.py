@@ -684,6 +684,7 @@ def state_consensus(
     pace_window: int = 0,
     baseline_exclude: float = 0.0,
     repair_detrend: bool = True,
+    repair_detrend_window: int | None = None,
     leave_one_out: bool = True,
     eps: float = 1e-6,
     tukey_c: float = 4.685,
@@ -702,10 +703,13 @@ def state_consensus(
         z_window: frames of the pooling window (odd; 1 = per-frame evidence as in the paper).
         pool: ``residual`` (norm of the windowed mean residual vector) or ``median`` (running median of z).
         jobs: processes for the aligned statistics (see :func:`aligned_statistics`; None: every core).
-        repair_detrend: with ``detrend_window`` > 1, whether the repair also uses the detrended residual.
-            If not, ``anchor`` stays the consensus (pace included) and ``repair_z`` is the z of the residual
-            before the detrending: the demo's running median counts slip frames too (a slip and the
-            operator's recovery after it move it), so the detrended anchor carries part of a slip's bias.
+        repair_detrend: whether the repair judges the residual after the demo's own running median over
+            ``repair_detrend_window`` frames (None or 0: ``detrend_window``, the trust's detrended
+            residual itself) and keeps that median in its ``anchor``. If not, ``anchor`` stays the
+            consensus (pace included) and ``repair_z`` is the z of the residual before any detrending.
+            The running median counts slip frames too (a slip and the operator's recovery after it move
+            it), so the longer its window, the less of a slip's bias the detrended anchor carries; it
+            keeps a demo's deliberate departure from the others only where that departure is slow.
 
     The z of a frame is always judged against the other demos' frames of its bin, computed the same way
     (their own anchors and the same pooling), so the calibration holds whatever the dimension.
@@ -796,16 +800,23 @@ def state_consensus(
             z = np.where(ok, window_median(z, episode, z_window), 0.0)
         return residual, z
 
+    repair_window = repair_detrend_window or detrend_window  # None or 0: the trust's window
+    own_trend = repair_detrend and repair_window > 1  # the repair judges a detrended residual
     repair_z = None
+    if own_trend and repair_window != detrend_window:
+        # the repair's own, longer running median (not in the paper): judged and kept apart from the trust's
+        repair_error = error - np.nan_to_num(window_median(error, episode, repair_window, valid=usable))
+        repair_z = pooled_z(repair_error)[1]
+        a_hat = _keep_label(np.subtract(action, repair_error, out=a_hat), supported, action)  # a_hat is ours
+        del repair_error
+    elif not own_trend and detrend_window > 1:  # the repair judges and repairs against the consensus
+        repair_z = pooled_z(error)[1]
     if detrend_window > 1:  # the demo's own slow departure is not a slip
         trend = window_median(error, episode, detrend_window, valid=usable)
-        if repair_detrend:  # ... and the repair's target keeps it: a - (detrended error)
-            np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
-            a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)  # a_hat is ours
-        else:  # the repair judges and repairs against the consensus alone
-            repair_z = pooled_z(error)[1]
-            np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
+        np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
         del trend
+        if own_trend and repair_window == detrend_window:  # the repair takes the trust's residual
+            a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)
     residual, z = pooled_z(error)
     return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain, repair_z=repair_z)
 
@@ -875,6 +886,7 @@ def curate_consensus(
         pace_window=cfg.pace_window,
         baseline_exclude=cfg.baseline_exclude,
         repair_detrend=cfg.repair_detrend,
+        repair_detrend_window=cfg.repair_detrend_window,
         leave_one_out=cfg.leave_one_out,
         eps=cfg.eps,
         tukey_c=cfg.tukey_c,

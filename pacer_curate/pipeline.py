@@ -47,8 +47,9 @@ class CurationResult:
     target: np.ndarray
     residual: np.ndarray
     z: np.ndarray
-    # the z of the repair's strength (not in the paper): the trust's z before --detrend-window's
-    # detrending; z itself with --repair-detrend or without detrending
+    # the z of the repair's strength (not in the paper): after the repair's own running median
+    # (--repair-detrend-window), before any detrending with --no-repair-detrend; z itself where the
+    # repair's residual is the trust's
     repair_z: np.ndarray
     support: np.ndarray
     ribbons: dict[int, Ribbon]

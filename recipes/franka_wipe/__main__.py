@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .demos import DemoConfig
-from .experiment import ABLATIONS, FULL_CIRCLE, METHODS, RunConfig, read_columns, run
+from .experiment import ABLATIONS, FULL_CIRCLE, METHODS, VARIANTS, RunConfig, read_columns, run
 from .figures import plot_demos, plot_rollouts
 from .report import write_report
 
@@ -40,7 +40,14 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--full-circle-seeds", type=int, nargs="*", default=None, help="default: --seeds; none: skip them"
     )
-    p.add_argument("--methods", nargs="+", default=None, help="subset of rows by name (default: all)")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        help="subset of rows by name (default: all but the variants, which run only when named: "
+        + ", ".join(repr(m.name) for m in VARIANTS)
+        + ")",
+    )
     p.add_argument("--no-ablations", action="store_true")
     p.add_argument("--no-full-circle", action="store_true", help="skip the full-circle rows (on by default)")
     p.add_argument("--n-demos", type=int, default=10)
@@ -88,13 +95,16 @@ def config_from(args: argparse.Namespace) -> RunConfig:
         if full_seeds:
             cfg.full_circle, cfg.full_circle_seeds = FULL_CIRCLE, (0,)
     if args.methods:
-        known = {m.name: m for m in METHODS + ABLATIONS + FULL_CIRCLE}
+        known = {m.name: m for m in METHODS + ABLATIONS + FULL_CIRCLE + VARIANTS}
         unknown = [n for n in args.methods if n not in known]
         if unknown:
             raise SystemExit(f"error: unknown --methods {unknown}; choose from {list(known)}")
-        cfg.methods = tuple(m for m in cfg.methods if m.name in args.methods)
+        full_variants = tuple(v for v in VARIANTS if v.full_circle) if cfg.full_circle else ()
+        cfg.methods = tuple(
+            m for m in (*cfg.methods, *VARIANTS) if m.name in args.methods and not m.full_circle
+        )
         cfg.ablations = tuple(m for m in cfg.ablations if m.name in args.methods)
-        cfg.full_circle = tuple(m for m in cfg.full_circle if m.name in args.methods)
+        cfg.full_circle = tuple(m for m in (*cfg.full_circle, *full_variants) if m.name in args.methods)
     cfg.out = args.out or Path("outputs/franka_wipe_smoke" if args.smoke else "outputs/franka_wipe")
     return cfg
 
@@ -105,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     doc = args.doc or (cfg.out / "franka_wipe.md" if args.smoke else Path("docs/results/franka_wipe.md"))
     t0 = time.time()
     result = run(cfg)
-    figures = [(False, "franka_wipe_demos.png", "open arc")]
+    figures = [(False, f"{doc.stem}_demos.png", "open arc")]  # next to the page, named after it
     if result["full_circle"]:
-        figures.append((True, "franka_wipe_demos_full_circle.png", "full circle"))
+        figures.append((True, f"{doc.stem}_demos_full_circle.png", "full circle"))
     for full_circle, name, what in figures:
         cols = ["observation.state", "ground_truth.corrupted", "episode_index"]
         raw = read_columns(cfg.data_dir(full_circle) / "raw", cols)
@@ -120,15 +130,22 @@ def main(argv: list[str] | None = None) -> int:
         )
     paths = {name: [np.asarray(p) for p in res[0]["paths"]] for name, res in result["results"].items()}
     plot_rollouts(
-        {n: paths[n] for n in result["rows"] if n in paths}, doc.parent / "franka_wipe_rollouts.png"
+        {n: paths[n] for n in result["rows"] if n in paths}, doc.parent / f"{doc.stem}_rollouts.png"
     )
     result["wall_s"] = time.time() - t0
     if not args.smoke:  # rows left out of this run still appear in the table, as "not run"
-        result["methods"] = [m.name for m in METHODS]
+        ran = set(result["methods"]) | set(result["full_circle"])
+        result["methods"] = [
+            m.name for m in (*METHODS, *VARIANTS) if not m.full_circle and (m in METHODS or m.name in ran)
+        ]
         result["ablations"] = [m.name for m in ABLATIONS]
-        result["full_circle"] = [m.name for m in FULL_CIRCLE]
+        result["full_circle"] = [
+            m.name for m in (*FULL_CIRCLE, *VARIANTS) if m.full_circle and (m in FULL_CIRCLE or m.name in ran)
+        ]
     command = "python -m recipes.franka_wipe " + shlex.join(sys.argv[1:] if argv is None else argv)
-    notes = NOTES.read_text() if NOTES.exists() else ""
+    # the hand-written notes of the page: notes.md for franka_wipe.md, notes_<stem>.md for another --doc
+    notes_path = NOTES if doc.name == "franka_wipe.md" else NOTES.with_name(f"notes_{doc.stem}.md")
+    notes = notes_path.read_text() if notes_path.exists() else ""
     text = write_report(result, cfg, command.strip(), doc, notes)
     print(text.split("## Ablations")[0])
     print(f"report: {doc}")

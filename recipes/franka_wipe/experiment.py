@@ -82,8 +82,15 @@ FULL_CIRCLE = (  # the same training and evaluation on the full-circle demonstra
     Method("PACER (default), full circle", "pacer", "default", full_circle=True),
     Method("PACER (paper), full circle", "pacer", "paper", full_circle=True),
 )
+VARIANTS = (  # run only when named in --methods, beside the default's rows
+    Method("PACER (--no-repair-detrend)", "pacer", "consensus_repair"),
+    Method("PACER (--no-repair-detrend), full circle", "pacer", "consensus_repair", full_circle=True),
+)
+"""Curations beside the default for a paired check: ``--no-repair-detrend``, the default from 2026-12-17 to
+2026-12-24 (its repair against the consensus alone; docs/method.md, "Demos that differ on purpose")."""
 CURATIONS = {
     "default": (),
+    "consensus_repair": ("--no-repair-detrend",),
     "paper": ("--preset", "paper"),
     "time": ("--preset", "paper", "--phase-method", "time"),
     "centred": ("--preset", "paper", "--z-score", "centred"),

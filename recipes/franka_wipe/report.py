@@ -298,13 +298,13 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
         "",
         "## Figures",
         "",
-        "![demonstrations](franka_wipe_demos.png)",
+        f"![demonstrations]({path.stem}_demos.png)",
         "",
         "Fig. 1: the demonstrations; red = frames whose command carried an injected perturbation.",
         "",
         *(
             [
-                "![full-circle demonstrations](franka_wipe_demos_full_circle.png)",
+                f"![full-circle demonstrations]({path.stem}_demos_full_circle.png)",
                 "",
                 "Fig. 1b: the full-circle demonstrations (same generator and seeds, start = end).",
                 "",
@@ -312,7 +312,7 @@ def write_report(result: dict, cfg, command: str, path: Path, notes: str = "") -
             if result.get("full_circle_seeds")
             else []
         ),
-        "![rollouts](franka_wipe_rollouts.png)",
+        f"![rollouts]({path.stem}_rollouts.png)",
         "",
         "Fig. 2: rollouts (seed 0) of every row over the reference circle (dashed).",
         "",

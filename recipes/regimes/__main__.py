@@ -157,10 +157,14 @@ def main(argv: list[str] | None = None) -> int:
         configs = {
             "PACER (recovery)": CurationConfig.from_preset(NEW, phase=TIME_PHASE),
             "PACER (paper)": CurationConfig.from_preset("paper", phase=TIME_PHASE),
-            # the default of before 2026-12-17's fourth change: on clean real-like recordings it keeps the
-            # labels where the default's repair moves them toward the other demos (docs/method.md)
+            # the default from 2026-12-17's fourth change to 2026-12-24: its repair, against the consensus
+            # alone, moves clean real-like labels toward the other demos (docs/method.md)
+            "recovery, repair against the consensus": CurationConfig.from_preset(
+                NEW, phase=TIME_PHASE, repair_detrend=False
+            ),
+            # the default before 2026-12-17's fourth change (the repair detrended over the trust's 41 frames)
             "recovery, repair detrended": CurationConfig.from_preset(
-                NEW, phase=TIME_PHASE, repair_detrend=True
+                NEW, phase=TIME_PHASE, repair_detrend=True, repair_detrend_window=0
             ),
             # position targets compared as recorded, as before --action-frame (2026-12-23): on the teleop
             # recording the default compares a - x (docs/method.md)

@@ -135,14 +135,19 @@ NEW = "recovery"
 PREVIOUS_DEFAULT: tuple[tuple[str, Any], ...] = (("gain_lag", 1), ("repair_tukey_c", 4.685))
 """The values of the options that changed default on 2026-12-17 (second change of that day), as they were."""
 
-DETREND_BEFORE: tuple[tuple[str, Any], ...] = (("repair_detrend", True),)
-"""The repair used the detrended residual, as the trust does, until 2026-12-17 (fourth change of that day)."""
+DETREND_BEFORE: tuple[tuple[str, Any], ...] = (("repair_detrend", True), ("repair_detrend_window", 0))
+"""The repair used the trust's detrended residual until 2026-12-17 (fourth change of that day)."""
+
+CONSENSUS_REPAIR: tuple[tuple[str, Any], ...] = (("repair_detrend", False),)
+"""From 2026-12-17 (fourth change) to 2026-12-24 the repair judged and repaired against the consensus alone;
+since then it detrends over its own, longer window (``repair_detrend_window`` = 121 frames)."""
 
 ROWS: tuple[Row, ...] = (
     Row("BC", "bc"),
     Row("Weighted-BC", "weights_only", NEW),
     Row("PACER (paper)", "pacer", "paper"),
     Row("PACER (recovery)", "pacer", NEW),
+    Row("recovery, repair against the consensus", "pacer", NEW, CONSENSUS_REPAIR),
     Row("recovery, weighted loss", "curated", NEW),
     Row("recovery, phase anchor", "pacer", NEW, (("anchor", "phase"),)),
     Row(
@@ -156,7 +161,7 @@ ROWS: tuple[Row, ...] = (
         "recovery, no pooling",
         "pacer",
         NEW,
-        (("z_window", 1), ("pace_window", 0), ("detrend_window", 0), ("z_deadzone", 0.0)),
+        (("z_window", 1), ("pace_window", 0), ("detrend_window", 0), ("z_deadzone", 0.0), *CONSENSUS_REPAIR),
     ),
     Row("Oracle (clean command)", "oracle"),
     Row("Oracle (clean frames)", "oracle_frames"),
@@ -170,15 +175,16 @@ default before 2026-12-17). Earlier defaults are in :data:`HISTORY` (``--rows hi
 HISTORY: tuple[Row, ...] = (
     Row("recovery, repair detrended", "pacer", NEW, DETREND_BEFORE),
     Row("recovery, first differences, repair c 4.685", "pacer", NEW, (*PREVIOUS_DEFAULT, *DETREND_BEFORE)),
-    Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0),)),
+    Row("recovery, repair dead zone 2", "curated", NEW, (("repair_deadzone", 2.0), *CONSENSUS_REPAIR)),
 )
 """Earlier defaults, as overrides of today's. "repair detrended": the default until 2026-12-17's fourth
 change (the repair's strength from the detrended z, and the demo's running median kept in its anchor).
 "first differences, repair c 4.685": the default of 2026-12-17's first page (G fitted on first
 differences, the repair's strength with the trust's cutoff; it and the next were rows of the report until
 the third change of that day, when they left it to keep the grid under 20 minutes). "repair dead zone 2"
-gives today's default the trust's dead zone for the repair, as before 2026-12-16 (and its loss weighted
-by w, as then)."""
+gives the default of 2026-12-17 to 12-24 (the repair against the consensus) the trust's dead zone for the
+repair, as before 2026-12-16 (and its loss weighted by w, as then). The default of 2026-12-17 to 12-24
+itself is a row of the report, "recovery, repair against the consensus"."""
 
 
 def _variant(name: str, **overrides: Any) -> Row:
@@ -313,6 +319,37 @@ _DETREND_SETS: dict[str, tuple[Row, ...]] = {
         _BY_NAME["Oracle (clean command)"],
     ),
 }
+_REPAIR_WINDOW_SETS: dict[str, tuple[Row, ...]] = {
+    "repair-window": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (recovery)", "recovery, repair detrended")),
+        *(
+            Row(
+                f"recovery, repair detrended {w}",
+                "pacer",
+                NEW,
+                (("repair_detrend", True), ("repair_detrend_window", w)),
+            )
+            for w in (81, 121)
+        ),
+        _BY_NAME["Oracle (clean command)"],
+    ),
+    "repair-window-validation": (
+        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, repair detrended")),
+        Row(
+            "recovery, repair detrended 121",
+            "pacer",
+            NEW,
+            (("repair_detrend", True), ("repair_detrend_window", 121)),
+        ),
+        _BY_NAME["Oracle (clean command)"],
+    ),
+}
+"""The tuning run and its check on fresh seeds that gave the repair its own detrending window and made it
+the default (2026-12-24; ``--tune --rows repair-window --no-checks``, ``--rows repair-window-validation
+--seeds 12 13 14 --no-checks``), with the options of their time (:data:`CONSENSUS_REPAIR`): their "PACER
+(recovery)" is today's "recovery, repair against the consensus", their "repair detrended 121" today's
+default, and "repair detrended" the trust's 41 frames (the default before 2026-12-17's fourth change)."""
+
 TARGET_ROWS: tuple[Row, ...] = (
     *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
     Row("PACER (paper), targets", "pacer", "paper", recorded="targets"),
@@ -329,12 +366,18 @@ ROW_SETS: dict[str, tuple[Row, ...]] = {
     "report": ROWS,
     "targets": TARGET_ROWS,
     "history": (
-        *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)")),
+        *(
+            _BY_NAME[n]
+            for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, repair against the consensus")
+        ),
         *HISTORY,
         _BY_NAME["Oracle (clean command)"],
     ),
     **{name: tuple(_before_lag(r) for r in rows) for name, rows in _TUNING_SETS.items()},
     **{name: tuple(_before_detrend_off(r) for r in rows) for name, rows in _DETREND_SETS.items()},
+    **{
+        name: tuple(_as_then(r, CONSENSUS_REPAIR) for r in rows) for name, rows in _REPAIR_WINDOW_SETS.items()
+    },
 }
 """Named sets of rows (``--rows``): ``report`` is the benchmark, ``history`` today's default beside the
 earlier ones (:data:`HISTORY`), ``targets`` the curations given position targets (:data:`TARGET_ROWS`); the
@@ -357,7 +400,8 @@ the lagged fit of G and the repair's own cutoff (``--tune --rows gain-lag --no-c
 run and the check on fresh seeds that took the detrending out of the repair (their "recovery, no detrend"
 row has today's labels: the same floats; its weights differ, as the trust still detrends); they keep
 ``repair_detrend=True`` (:func:`_before_detrend_off`), so their "PACER (recovery)" is today's
-"recovery, repair detrended"."""
+"recovery, repair detrended". ``repair-window`` and ``repair-window-validation`` (:data:`_REPAIR_WINDOW_SETS`)
+keep the repair against the consensus of their time unless a row sets it."""
 
 
 def _code_version() -> str:

@@ -211,6 +211,7 @@ def test_default_keeps_clean_demos_trusted_whatever_the_dimension(dim: int, seed
     # Since the repair judges the residual before the detrending (2026-12-17), a clean demo's slow departure
     # from the consensus counts as evidence for it: at 14-26-D the mean rose from 1.2-2.2% to 2.2-2.7% and
     # the share moved by > 10% from 3-9% to 10-12% (seed 0); the bounds were 2.5% and 10% before.
+    # With the repair's own 121-frame detrending (2026-12-24) it is 0.8-2.5% and 1-11%.
     assert np.median(change) < 1e-3 and np.mean(change) < 0.03 and np.mean(change > 0.1) < 0.15
     paper = curate(d.state, d.action, d.episode_index, CurationConfig.from_preset("paper", phase=TIME))
     assert np.mean(paper.weight >= 0.9) < 0.8  # the property is the new default's, not the paper's
@@ -228,13 +229,15 @@ def test_default_does_not_flag_real_like_recordings(seed: int) -> None:
             assert np.mean(w < 0.5) <= 0.15
 
 
-def test_repair_detrend_keeps_clean_real_like_labels_where_the_default_moves_them(seed: int) -> None:
-    """A limitation of the default, pinned (docs/method.md, "Demos that differ on purpose"): on clean
-    real-like recordings whose demos differ in posture, reach target or amplitude, its repair judges
-    against the other demos alone and moves labels away from the operator's noise-free command, toward
-    them (1.4x the recorded labels' error on the return-home velocities; 1.3-2.1x on the teleop targets,
-    which the default already compares as a - x, 2.4-4.2x as recorded); ``--repair-detrend`` keeps them
-    (at most 1.05x). A default that stops doing so should change the second assertion and those docs."""
+def test_default_keeps_clean_real_like_labels_where_a_repair_against_the_consensus_moves_them(
+    seed: int,
+) -> None:
+    """Demos that differ on purpose (docs/method.md): on clean real-like recordings whose demos differ in
+    posture, reach target or amplitude, a repair that judges against the other demos alone
+    (``--no-repair-detrend``, the default from 2026-12-17 to 2026-12-24) moves labels away from the
+    operator's noise-free command, toward them (seed 0: 1.6x the recorded labels' error on the return-home
+    velocities, 1.9x on the teleop targets, which are compared as a - x); the default's repair, which
+    detrends each demo's residual over its own 121 frames first, keeps them (1.07x and 1.01x)."""
     from recipes.regimes.simulator import return_home_demos, teleop_demos
 
     for state, action, episode, command in (
@@ -242,12 +245,12 @@ def test_repair_detrend_keeps_clean_real_like_labels_where_the_default_moves_the
         teleop_demos(30, 26, seed, with_command=True),
     ):
         raw = np.linalg.norm(action - command, axis=1).mean()
-        kept, default = (
+        default, consensus = (
             np.linalg.norm(curate(state, action, episode, cfg).target - command, axis=1).mean() / raw
-            for cfg in (CurationConfig(phase=TIME, repair_detrend=True), CurationConfig(phase=TIME))
+            for cfg in (CurationConfig(phase=TIME), CurationConfig(phase=TIME, repair_detrend=False))
         )
-        assert kept <= 1.05
-        assert default > 1.2
+        assert default <= 1.1
+        assert consensus > 1.2
 
 
 def _planted(seed: int, magnitude: float):
@@ -280,12 +283,13 @@ def test_temporal_pooling_downweights_a_slip_as_a_whole_and_ignores_an_isolated_
 
 def test_repair_follows_the_evidence_below_the_dead_zone_and_leaves_the_trust_alone(seed: int) -> None:
     """--repair-deadzone 0 (the default) repairs mild slips further than the trust's dead zone would, with
-    the same weights and clean labels almost unchanged; setting it to --z-deadzone (with --repair-detrend,
-    so that the repair judges the trust's z) gives back the strength w_r = w (labels of trusted frames
-    exactly as recorded). Both judge the trust's z, so that the dead zone is the only difference."""
+    the same weights and clean labels almost unchanged; setting it to --z-deadzone (with --repair-detrend
+    and --repair-detrend-window 0, so that the repair judges the trust's z) gives back the strength
+    w_r = w (labels of trusted frames exactly as recorded). Both judge the trust's z, so that the dead
+    zone is the only difference."""
     d = make_demos(n_demos=10, dim=3, seed=seed, magnitude=0.2)  # slips of 0.2x the speed: z ~ 1-4
     kw = dict(frame_index=d.frame_index)
-    cfg = CurationConfig(phase=TIME, repair_detrend=True)
+    cfg = CurationConfig(phase=TIME, repair_detrend=True, repair_detrend_window=0)
     new = curate(d.state, d.action, d.episode_index, cfg, **kw)
     old = curate(d.state, d.action, d.episode_index, dataclasses.replace(cfg, repair_deadzone=2.0), **kw)
     np.testing.assert_array_equal(new.weight, old.weight)  # the trust is not the repair's business
@@ -301,22 +305,32 @@ def test_repair_follows_the_evidence_below_the_dead_zone_and_leaves_the_trust_al
     assert np.abs(new.target[kept] - d.action[kept]).max() > 1e-3 * speed  # the default moves some a little
 
 
-def test_the_repair_judges_the_residual_before_the_detrending_and_the_trust_after(seed: int) -> None:
-    """--no-repair-detrend (the default since 2026-12-17; not in the paper): the labels are those of a
-    curation without --detrend-window (the same floats) and the weights those of the trust with it; a
-    30-frame slip, which the demo's 41-frame running median half takes in, is repaired further."""
+def test_the_repair_detrends_over_its_own_window_and_the_trust_over_its_41_frames(seed: int) -> None:
+    """--repair-detrend-window 121 (the default since 2026-12-24; not in the paper): the labels are those
+    of a curation whose trust and repair both detrend over 121 frames (the same floats) and the weights
+    those of the trust's 41; a 30-frame slip, which a 41-frame running median half takes in, is repaired
+    further than with the trust's residual (--repair-detrend-window 0, the default before 2026-12-17) and
+    about as far as against the consensus alone (--no-repair-detrend, whose labels are those of a
+    curation that detrends nothing)."""
     d = make_demos(n_demos=10, dim=3, seed=seed, segment_len=(30, 30), magnitude=0.5)
     kw = dict(frame_index=d.frame_index)
-    new = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME), **kw)
-    trust = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, repair_detrend=True), **kw)
-    flat = curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, detrend_window=0), **kw)
-    np.testing.assert_array_equal(new.target, flat.target)
-    np.testing.assert_array_equal(new.repair_z, flat.z)
-    np.testing.assert_array_equal(new.weight, trust.weight)
-    np.testing.assert_array_equal(new.z, trust.z)
+
+    def run(**options):
+        return curate(d.state, d.action, d.episode_index, CurationConfig(phase=TIME, **options), **kw)
+
+    new, wide, short = run(), run(detrend_window=121), run(repair_detrend_window=0)
+    np.testing.assert_array_equal(new.target, wide.target)
+    np.testing.assert_array_equal(new.repair_z, wide.z)
+    np.testing.assert_array_equal(new.weight, short.weight)
+    np.testing.assert_array_equal(new.z, short.z)
+    consensus, flat = run(repair_detrend=False), run(repair_detrend=False, detrend_window=0)
+    np.testing.assert_array_equal(consensus.target, flat.target)
+    np.testing.assert_array_equal(consensus.repair_z, flat.z)
+    np.testing.assert_array_equal(consensus.weight, short.weight)
     slip = d.corrupted
     err = lambda r: np.linalg.norm(r.target - d.clean_action, axis=1)[slip].mean()  # noqa: E731
-    assert err(new) < 0.9 * err(trust)
+    assert err(new) < 0.9 * err(short)  # seed 0: 0.085 against 0.137 m/s
+    assert err(new) < 1.05 * err(consensus)  # 0.085 against 0.084
 
 
 def test_a_smaller_repair_cutoff_repairs_further_and_leaves_the_trust_alone(seed: int) -> None:

@@ -11,7 +11,11 @@ when the default got the lagged fit of G (``gain_lag=3``) and the repair its own
 (the same options at their old values) and ``default_time_repair_deadzone_2``. Re-recorded again the same
 day (fourth change) when the repair stopped using the detrended residual (``repair_detrend=False``; the
 trust still detrends); the arrays of before stay pinned as ``default_time_repair_detrend`` (a copy of the
-earlier ``default_time.npz``).
+earlier ``default_time.npz``). Re-recorded on 2026-12-24 when the repair started to detrend over its own
+121 frames (``repair_detrend=True, repair_detrend_window=121``; the trust keeps its 41): the arrays of
+before stay pinned as ``default_time_consensus_repair`` (``repair_detrend=False``, a copy of the earlier
+``default_time.npz``), and ``default_time_repair_detrend`` is now ``repair_detrend_window=0`` (the trust's
+own detrended residual, what ``repair_detrend=True`` meant until then; the same arrays).
 
 Since 2026-12-17 the pins are the outputs themselves (``tests/engine/golden/*.npz``), compared to 1e-9
 relative (float64; 1e-6 for the float32 parquet columns; a learned phase to 1e-6 absolute). Byte digests are
@@ -53,11 +57,14 @@ ENGINE_CASES = {  # the paper's math (--preset paper) with these overrides and p
     "learned": (dict(bins=16), dict(method="learned", normalise="global", steps=40, pairs_per_step=256)),
 }
 
-REPAIR_DETREND = dict(repair_detrend=True)  # the repair used the detrended residual until 2026-12-17 (fourth)
+# the repair used the trust's detrended residual until 2026-12-17 (fourth change of that day)
+REPAIR_DETREND = dict(repair_detrend=True, repair_detrend_window=0)
 BEFORE_LAG = dict(gain_lag=1, repair_tukey_c=4.685, **REPAIR_DETREND)  # the default until 2026-12-17 (second)
 DEFAULT_CASES = {  # the default (not in the paper: consensus.py), re-recorded when the default changes
     "default_time": dict(bins=16),
     "default_time_vote_subset": dict(bins=16, align_max_demos=2),
+    # the default from 2026-12-17 (fourth change) to 2026-12-24: the repair against the consensus alone
+    "default_time_consensus_repair": dict(bins=16, repair_detrend=False),
     # the default before the repair stopped using the detrended residual (the arrays of default_time then)
     "default_time_repair_detrend": dict(bins=16, **REPAIR_DETREND),
     # the default before the lagged fit of G and the repair's own cutoff (the arrays of default_time then)

@@ -63,6 +63,23 @@ def test_cli_seeds_and_skips() -> None:
     assert cfg.full_circle == FULL_CIRCLE and cfg.full_circle_seeds == (0,)
 
 
+def test_variants_run_only_when_named_and_curate_with_their_own_options() -> None:
+    """--methods 'PACER (--no-repair-detrend)' ...: a variant row (the default of 2026-12-17 to 12-24),
+    trained and rolled out as the default's row is, on its own curation; never part of a plain run."""
+    from recipes.franka_wipe.experiment import CURATIONS, VARIANTS
+
+    plain = config_from(parse([]))
+    assert not {v.name for v in VARIANTS} & {m.name for m in (*plain.methods, *plain.full_circle)}
+    names = ["PACER (default)", "PACER (--no-repair-detrend)", "PACER (--no-repair-detrend), full circle"]
+    cfg = config_from(parse(["--methods", *names, "PACER (default), full circle"]))
+    assert [m.name for m in cfg.methods] == names[:2]
+    assert [m.name for m in cfg.full_circle] == ["PACER (default), full circle", names[2]]
+    assert {m.curation for m in (*cfg.methods, *cfg.full_circle)} == {"default", "consensus_repair"}
+    assert CURATIONS["consensus_repair"] == ("--no-repair-detrend",)
+    no_circle = config_from(parse(["--methods", *names, "--no-full-circle"]))
+    assert [m.name for m in no_circle.methods] == names[:2] and not no_circle.full_circle
+
+
 def test_report_handles_skipped_ablations_and_full_circle(tmp_path) -> None:
     from recipes.franka_wipe.experiment import ABLATIONS
     from recipes.franka_wipe.report import write_report

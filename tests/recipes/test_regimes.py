@@ -189,9 +189,11 @@ def test_earlier_tuning_sets_repair_with_the_trust_of_their_own_row() -> None:
 
 
 def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None:
-    """Every tuning set ran before the repair stopped using the detrended residual (repair_detrend = True
-    unless a row sets it), and all but the last two (few-demos, detrend-validation) before the lagged fit
-    of G and the repair's own cutoff too (gain_lag = 1, repair_tukey_c = 4.685); the report's default row
+    """Every tuning set ran before the repair got its own detrending window (2026-12-24): the two of that
+    day with the repair against the consensus (repair_detrend = False), the others before the repair
+    stopped using the trust's detrended residual (repair_detrend = True, repair_detrend_window = 0) unless
+    a row sets them; all but those four before the lagged fit of G and the repair's own cutoff too
+    (gain_lag = 1, repair_tukey_c = 4.685); the report's default row
     has today's defaults and the rows of HISTORY the earlier ones."""
     from pacer_curate import CurationConfig
     from recipes.regimes.grid import HISTORY, ROW_SETS, ROWS
@@ -200,18 +202,24 @@ def test_tuning_sets_keep_the_gain_fit_and_repair_cutoff_of_their_time() -> None
     for name, rows in ROW_SETS.items():
         if name in ("report", "history", "targets"):  # not tuning sets: today's defaults
             continue
-        lagged = name in ("few-demos", "detrend-validation")
+        window_sets = ("repair-window", "repair-window-validation")
+        lagged = name in ("few-demos", "detrend-validation", *window_sets)
         for r in rows:
             if r.kind in ("bc", "oracle", "oracle_frames") or r.preset == "paper":
                 continue
             own = dict(r.overrides)
             cfg = r.config()
-            assert cfg.repair_detrend == own.get("repair_detrend", True), (name, r.name)
+            own_window = own.get("repair_detrend_window", 121 if name in window_sets else 0)
+            assert cfg.repair_detrend == own.get("repair_detrend", name not in window_sets), (name, r.name)
+            assert cfg.repair_detrend_window == own_window, (name, r.name)
             assert cfg.gain_lag == own.get("gain_lag", now.gain_lag if lagged else 1), (name, r.name)
             assert cfg.repair_tukey_c == own.get("repair_tukey_c", now.repair_tukey_c if lagged else 4.685)
     by_name = {r.name: r.config() for r in (*ROWS, *HISTORY)}
     assert by_name["PACER (recovery)"] == CurationConfig(phase=by_name["PACER (recovery)"].phase)
-    assert not now.repair_detrend and by_name["recovery, repair detrended"].repair_detrend
+    assert (now.repair_detrend, now.repair_detrend_window) == (True, 121)
+    detrended = by_name["recovery, repair detrended"]
+    assert (detrended.repair_detrend, detrended.repair_detrend_window) == (True, 0)
+    assert not by_name["recovery, repair against the consensus"].repair_detrend  # 2026-12-17 to 12-24
     before = by_name["recovery, first differences, repair c 4.685"]
     assert (before.gain_lag, before.repair_tukey_c, before.repair_detrend) == (1, 4.685, True)
 
