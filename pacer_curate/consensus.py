@@ -800,23 +800,25 @@ def state_consensus(
             z = np.where(ok, window_median(z, episode, z_window), 0.0)
         return residual, z
 
+    # the demo's own slow departure is not a slip: the trust detrends over detrend_window frames; the
+    # repair (not in the paper) over its own window, keeping that running median in its anchor, or not at all
+    trend = window_median(error, episode, detrend_window, valid=usable) if detrend_window > 1 else None
     repair_window = repair_detrend_window or detrend_window  # None or 0: the trust's window
-    own_trend = repair_detrend and repair_window > 1  # the repair judges a detrended residual
     repair_z = None
-    if own_trend and repair_window != detrend_window:
-        # the repair's own, longer running median (not in the paper): judged and kept apart from the trust's
-        repair_error = error - np.nan_to_num(window_median(error, episode, repair_window, valid=usable))
-        repair_z = pooled_z(repair_error)[1]
+    if repair_detrend and repair_window > 1:
+        shared = repair_window == detrend_window  # the repair takes the trust's residual (and its z)
+        repair_trend = trend if shared else window_median(error, episode, repair_window, valid=usable)
+        assert repair_trend is not None  # shared: repair_window == detrend_window > 1, so the trust detrends
+        repair_error = error - np.nan_to_num(repair_trend)
+        if not shared:
+            repair_z = pooled_z(repair_error)[1]
         a_hat = _keep_label(np.subtract(action, repair_error, out=a_hat), supported, action)  # a_hat is ours
-        del repair_error
-    elif not own_trend and detrend_window > 1:  # the repair judges and repairs against the consensus
+        del repair_error, repair_trend
+    elif trend is not None:  # the repair judges and repairs against the consensus alone
         repair_z = pooled_z(error)[1]
-    if detrend_window > 1:  # the demo's own slow departure is not a slip
-        trend = window_median(error, episode, detrend_window, valid=usable)
+    if trend is not None:
         np.subtract(error, np.nan_to_num(trend, copy=False), out=error)
         del trend
-        if own_trend and repair_window == detrend_window:  # the repair takes the trust's residual
-            a_hat = _keep_label(np.subtract(action, error, out=a_hat), supported, action)
     residual, z = pooled_z(error)
     return Consensus(anchor=a_hat, residual=residual, z=z, support=support, gain=gain, repair_z=repair_z)
 

@@ -134,14 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     result["wall_s"] = time.time() - t0
     if not args.smoke:  # rows left out of this run still appear in the table, as "not run"
-        ran = set(result["methods"]) | set(result["full_circle"])
-        result["methods"] = [
-            m.name for m in (*METHODS, *VARIANTS) if not m.full_circle and (m in METHODS or m.name in ran)
-        ]
+        ran = {*result["methods"], *result["full_circle"]}  # variants appear only where they ran
+        variants = [v for v in VARIANTS if v.name in ran]
+        result["methods"] = [m.name for m in (*METHODS, *variants) if not m.full_circle]
         result["ablations"] = [m.name for m in ABLATIONS]
-        result["full_circle"] = [
-            m.name for m in (*FULL_CIRCLE, *VARIANTS) if m.full_circle and (m in FULL_CIRCLE or m.name in ran)
-        ]
+        result["full_circle"] = [m.name for m in (*FULL_CIRCLE, *variants) if m.full_circle]
     command = "python -m recipes.franka_wipe " + shlex.join(sys.argv[1:] if argv is None else argv)
     # the hand-written notes of the page: notes.md for franka_wipe.md, notes_<stem>.md for another --doc
     notes_path = NOTES if doc.name == "franka_wipe.md" else NOTES.with_name(f"notes_{doc.stem}.md")

@@ -26,6 +26,8 @@ from .checks import run_checks
 from .grid import (
     BUDGETS,
     CELLS,
+    CONSENSUS_REPAIR,
+    DETREND_BEFORE,
     NEW,
     REPORT_SEEDS,
     ROW_SETS,
@@ -160,11 +162,11 @@ def main(argv: list[str] | None = None) -> int:
             # the default from 2026-12-17's fourth change to 2026-12-24: its repair, against the consensus
             # alone, moves clean real-like labels toward the other demos (docs/method.md)
             "recovery, repair against the consensus": CurationConfig.from_preset(
-                NEW, phase=TIME_PHASE, repair_detrend=False
+                NEW, phase=TIME_PHASE, **dict(CONSENSUS_REPAIR)
             ),
             # the default before 2026-12-17's fourth change (the repair detrended over the trust's 41 frames)
             "recovery, repair detrended": CurationConfig.from_preset(
-                NEW, phase=TIME_PHASE, repair_detrend=True, repair_detrend_window=0
+                NEW, phase=TIME_PHASE, **dict(DETREND_BEFORE)
             ),
             # position targets compared as recorded, as before --action-frame (2026-12-23): on the teleop
             # recording the default compares a - x (docs/method.md)

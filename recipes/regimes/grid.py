@@ -319,28 +319,24 @@ _DETREND_SETS: dict[str, tuple[Row, ...]] = {
         _BY_NAME["Oracle (clean command)"],
     ),
 }
+_WINDOW_ROWS = {
+    w: Row(
+        f"recovery, repair detrended {w}",
+        "pacer",
+        NEW,
+        (("repair_detrend", True), ("repair_detrend_window", w)),
+    )
+    for w in (81, 121)
+}
 _REPAIR_WINDOW_SETS: dict[str, tuple[Row, ...]] = {
     "repair-window": (
         *(_BY_NAME[n] for n in ("BC", "PACER (recovery)", "recovery, repair detrended")),
-        *(
-            Row(
-                f"recovery, repair detrended {w}",
-                "pacer",
-                NEW,
-                (("repair_detrend", True), ("repair_detrend_window", w)),
-            )
-            for w in (81, 121)
-        ),
+        *_WINDOW_ROWS.values(),
         _BY_NAME["Oracle (clean command)"],
     ),
     "repair-window-validation": (
         *(_BY_NAME[n] for n in ("BC", "PACER (paper)", "PACER (recovery)", "recovery, repair detrended")),
-        Row(
-            "recovery, repair detrended 121",
-            "pacer",
-            NEW,
-            (("repair_detrend", True), ("repair_detrend_window", 121)),
-        ),
+        _WINDOW_ROWS[121],
         _BY_NAME["Oracle (clean command)"],
     ),
 }
